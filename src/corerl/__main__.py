@@ -1,0 +1,3 @@
+from corerl.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,21 @@
+"""Method registry: one short module per row of the paper's tables."""
+
+from corerl.errors import ConfigError
+from corerl.methods.base import Hook, Method
+from corerl.methods.env_reward import ENV_DENSE, ENV_SPARSE
+
+_METHODS: dict[str, Method] = {m.name: m for m in (ENV_DENSE, ENV_SPARSE)}
+
+__all__ = ["Hook", "Method", "get_method", "method_names"]
+
+
+def method_names() -> tuple[str, ...]:
+    """Names of all registered methods."""
+    return tuple(_METHODS)
+
+
+def get_method(name: str) -> Method:
+    """The method called ``name``; :class:`ConfigError` naming the valid methods if unknown."""
+    if name not in _METHODS:
+        raise ConfigError(f"unknown method {name!r}; valid methods: {', '.join(_METHODS)}")
+    return _METHODS[name]

@@ -1,0 +1,56 @@
+"""Task registry: ``metaworld/<name>`` now; deformable tasks plug in the same way."""
+
+from __future__ import annotations
+
+from corerl.errors import ConfigError
+from corerl.tasks import metaworld
+from corerl.tasks.base import StepResult, Task, TaskSpec
+
+__all__ = ["StepResult", "Task", "TaskSpec", "goal_images", "make_task", "task_names", "task_spec"]
+
+
+def task_names() -> tuple[str, ...]:
+    """Names of all registered tasks."""
+    return metaworld.NAMES
+
+
+def _check(name: str) -> None:
+    if name not in task_names():
+        raise ConfigError(f"unknown task {name!r}; valid tasks: {', '.join(task_names())}")
+
+
+def task_spec(name: str) -> TaskSpec:
+    """The :class:`TaskSpec` of a task; :class:`ConfigError` naming the valid tasks if unknown."""
+    _check(name)
+    return metaworld.spec(name)
+
+
+def make_task(name: str, seed: int) -> Task:
+    """A new environment instance of task ``name`` whose episodes are drawn from ``seed``."""
+    _check(name)
+    return metaworld.MetaWorldTask(name, seed)
+
+
+def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_tries: int = 20):
+    """Start image I_s and goal image I_g of the paper, from MetaWorld's scripted expert.
+
+    The goal image is the last frame of the first successful expert rollout (``settle_steps`` after success);
+    the start image is the first frame of the same episode. Both hide the robot.
+
+    Returns:
+        ``(start, goal)``, uint8 ``[size, size, 3]`` each.
+    """
+    task = make_task(name, seed)
+    for _ in range(max_tries):
+        obs = task.reset()
+        start = task.render(size)
+        solved_at = None
+        for step in range(task.spec.episode_length):
+            result = task.step(task.expert_action(obs))
+            obs = result.observation
+            if result.success and solved_at is None:
+                solved_at = step
+            if solved_at is not None and (step - solved_at >= settle_steps or result.truncated):
+                return start, task.render(size)
+    raise RuntimeError(f"the scripted expert of {name} did not succeed in {max_tries} episodes")
+

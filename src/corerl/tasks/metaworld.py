@@ -1,0 +1,340 @@
+"""The seven MetaWorld v3 tasks of the paper, with object-focused cameras, hidden arm and ground-truth progress."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from corerl.tasks.base import ObservationSlice, RewardInfo, StepResult, TaskSpec
+from corerl.tasks.render import ROBOT_GEOM_GROUP, CameraSpec, SceneRenderer
+
+EPISODE_LENGTH = 500
+
+# distance(env, obs, info) -> float; a stage is done when distance <= threshold.
+Distance = Callable[[object, np.ndarray, dict], float]
+
+
+@dataclass(frozen=True)
+class ProgressStage:
+    """One stage of a task's ground-truth progress: a distance that shrinks to ``threshold`` as it completes.
+
+    Attributes:
+        name: What the stage measures.
+        distance: Function of (env, observation, info).
+        threshold: Distance at which the stage counts as complete.
+        weight: Share of the total progress (weights of a task sum to 1).
+    """
+
+    name: str
+    distance: Distance
+    threshold: float
+    weight: float
+
+
+def _hand_to_object(env, obs, info) -> float:
+    return float(np.linalg.norm(env.tcp_center - obs[4:7]))
+
+
+def _object_to_target(env, obs, info) -> float:
+    return float(info["obj_to_target"])
+
+
+def _hammer_head_to_nail(env, obs, info) -> float:
+    head = obs[4:7] + np.array([0.16, 0.06, 0.0])
+    return float(np.linalg.norm(head - env._target_pos))
+
+
+def _nail_depth_left(env, obs, info) -> float:
+    return 0.09 - float(env.data.joint("NailSlideJoint").qpos[0])
+
+
+def _dial_angle_left(env, obs, info) -> float:
+    turned = -float(env.data.joint("knob_Joint_1").qpos[0])
+    return max(0.0, _DIAL_SUCCESS_ANGLE - turned)
+
+
+# MetaWorld counts the dial as turned once its tip is 7 cm from the target: about 1.4 rad.
+_DIAL_SUCCESS_ANGLE = 1.4
+
+
+def _reach(threshold: float = 0.05) -> ProgressStage:
+    return ProgressStage("hand to object", _hand_to_object, threshold, 0.2)
+
+
+@dataclass(frozen=True)
+class _MetaWorldTask:
+    env_id: str
+    title: str
+    description: str
+    first_obj: str
+    second_obj: str | None
+    target: str
+    camera: CameraSpec
+    stages: tuple[ProgressStage, ...]
+
+
+def _place(threshold: float, weight: float = 0.8) -> ProgressStage:
+    return ProgressStage("object to target", _object_to_target, threshold, weight)
+
+
+_TASKS: dict[str, _MetaWorldTask] = {
+    "soccer": _MetaWorldTask(
+        "soccer-v3", "Soccer", "to move the soccer ball into the goal.", "the soccer ball", None,
+        "the position of the goal the ball must enter",
+        CameraSpec((0.0, 0.75, 0.05), 0.75, 0.0, -35.0), (_reach(), _place(0.07)),
+    ),
+    "sweep-into": _MetaWorldTask(
+        "sweep-into-v3", "Sweep Into", "to minimize the distance between the green cube and the hole.",
+        "the green cube", None, "the position of the hole",
+        CameraSpec((0.0, 0.72, 0.0), 0.55, 90.0, -60.0), (_reach(), _place(0.05)),
+    ),
+    "drawer-open": _MetaWorldTask(
+        "drawer-open-v3", "Drawer Open", "to open the drawer.", "the drawer handle", None,
+        "the position of the drawer handle when the drawer is fully open",
+        CameraSpec((0.0, 0.75, 0.1), 0.9, 135.0, -30.0), (_reach(), _place(0.03)),
+    ),
+    "button-press": _MetaWorldTask(
+        "button-press-v3", "Button Press", "to press the red button down completely from top to bottom",
+        "the red button", None, "the position of the button when it is pressed completely",
+        CameraSpec((0.0, 0.8, 0.12), 0.7, 135.0, -25.0), (_reach(), _place(0.02)),
+    ),
+    "dial-turn": _MetaWorldTask(
+        "dial-turn-v3", "Dial Turn", "to turn the red line to the bottom of the dial", "the tip of the dial's red line",
+        None, "the position the tip of the red line must reach",
+        CameraSpec((0.0, 0.7, 0.05), 0.4, 90.0, -65.0),
+        (_reach(), ProgressStage("dial angle", _dial_angle_left, 0.0, 0.7), _place(0.07, 0.1)),
+    ),
+    "hammer": _MetaWorldTask(
+        "hammer-v3", "Hammer", "to hammer the grey nail completely in with a red hammer", "the red hammer",
+        "the grey nail", "the position in front of the nail head that the hammer head should strike",
+        CameraSpec((0.1, 0.7, 0.1), 0.9, 135.0, -30.0),
+        (
+            _reach(),
+            ProgressStage("hammer head to nail", _hammer_head_to_nail, 0.05, 0.3),
+            ProgressStage("nail depth", _nail_depth_left, 0.0, 0.5),
+        ),
+    ),
+    "peg-insert": _MetaWorldTask(
+        "peg-insert-side-v3", "Peg Insert", "to insert the green peg into the hole of the red block",
+        "the green peg", None, "the position inside the hole of the red block",
+        CameraSpec((-0.1, 0.65, 0.08), 0.9, 135.0, -30.0), (_reach(), _place(0.07)),
+    ),
+}
+
+NAMES = tuple(f"metaworld/{short}" for short in _TASKS)
+
+
+def _reward_info(task: _MetaWorldTask) -> RewardInfo:
+    parts = [
+        ObservationSlice("hand_pos", 0, 3, "3D position of the end-effector"),
+        ObservationSlice("gripper_distance_apart", 3, 4, "normalized measurement of how open the gripper is"),
+        ObservationSlice("first_obj_pos", 4, 7, f"3D position of {task.first_obj}"),
+        ObservationSlice("first_obj_quat", 7, 11, f"quaternion of {task.first_obj}"),
+    ]
+    if task.second_obj is not None:
+        parts += [
+            ObservationSlice("second_obj_pos", 11, 14, f"3D position of {task.second_obj}"),
+            ObservationSlice("second_obj_quat", 14, 18, f"quaternion of {task.second_obj}"),
+        ]
+    parts.append(ObservationSlice("previous_frame", 18, 36, "the first 18 entries of the previous observation"))
+    target = ObservationSlice("target_pos", 36, 39, task.target)
+    return RewardInfo(
+        observation=tuple(parts),
+        action=("delta_x", "delta_y", "delta_z", "gripper_torque"),
+        action_meaning=(
+            "The action is the change in 3D space of the end-effector followed by a normalized torque that the "
+            "gripper fingers should apply. The action range is [-1, 1]."
+        ),
+        target_meaning=task.target,
+        target=target,
+    )
+
+
+@cache
+def spec(name: str) -> TaskSpec:
+    """The :class:`TaskSpec` of a MetaWorld task by registry name (``metaworld/<short>``)."""
+    task = _TASKS[name.removeprefix("metaworld/")]
+    return TaskSpec(
+        name=name,
+        title=task.title,
+        description=task.description,
+        reward_info=_reward_info(task),
+        observation_dim=39,
+        action_dim=4,
+        episode_length=EPISODE_LENGTH,
+        camera=task.camera,
+    )
+
+
+class MetaWorldTask:
+    """One MetaWorld v3 environment with randomised object and goal positions per episode.
+
+    Args:
+        name: Registry name, e.g. ``metaworld/drawer-open``.
+        seed: Seeds the generator that draws object and goal positions at every reset.
+    """
+
+    def __init__(self, name: str, seed: int) -> None:
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+        self.spec = spec(name)
+        self._task = _TASKS[name.removeprefix("metaworld/")]
+        env = ALL_V3_ENVIRONMENTS[self._task.env_id]()
+        env._partially_observable = False  # the goal is part of the 39-d observation
+        env.__dict__.pop("sawyer_observation_space", None)
+        env._set_task_called = True
+        env._freeze_rand_vec = False
+        env.seeded_rand_vec = True
+        env.max_path_length = EPISODE_LENGTH
+        env.seed(seed)
+        self.env = env
+        self._hide_robot_geoms()
+        self._renderers: dict[int, SceneRenderer] = {}
+        self._render_data = None
+        self._initial_distances = np.ones(len(self._task.stages))
+        self._needs_reset = True
+
+    def _hide_robot_geoms(self) -> None:
+        import mujoco
+
+        model = self.env.model
+        robot_roots = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in ("base", "mocap")}
+        robot_roots.discard(-1)
+        in_robot = np.zeros(model.nbody, dtype=bool)
+        for body in range(model.nbody):  # parents always precede children in MuJoCo
+            in_robot[body] = body in robot_roots or (body > 0 and in_robot[model.body_parentid[body]])
+        visible = model.geom_group <= 2
+        model.geom_group[in_robot[model.geom_bodyid] & visible] = ROBOT_GEOM_GROUP
+
+    # -- episode ---------------------------------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        import mujoco
+
+        self.env.reset()
+        # MetaWorld moves objects in the model during reset without recomputing kinematics: its reset
+        # observation can show the previous episode's object. Recompute it.
+        mujoco.mj_forward(self.env.model, self.env.data)
+        obs = self.env._get_obs()
+        obs[18:36] = obs[:18]
+        self.env._prev_obs = obs[:18].copy()
+        info = {"obj_to_target": self._object_to_target_at_reset(obs)}
+        self._initial_distances = np.array([s.distance(self.env, obs, info) for s in self._task.stages])
+        self._needs_reset = False
+        return obs.astype(np.float32)
+
+    def _object_to_target_at_reset(self, obs: np.ndarray) -> float:
+        _, info = self.env.evaluate_state(obs, np.zeros(4, dtype=np.float32))
+        return float(info["obj_to_target"])
+
+    def step(self, action: np.ndarray) -> StepResult:
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (the episode ended)")
+        obs, reward, _, truncated, info = self.env.step(np.asarray(action, dtype=np.float32))
+        success = bool(info["success"])
+        self._needs_reset = bool(truncated)
+        return StepResult(
+            observation=obs.astype(np.float32),
+            rewards={"env_dense": float(reward), "env_sparse": float(success)},
+            terminated=False,
+            truncated=bool(truncated),
+            success=success,
+            progress=self.progress(obs, info),
+        )
+
+    def progress(self, obs: np.ndarray, info: dict) -> float:
+        """Ground-truth progress: weighted stage completion; a completed later stage completes earlier ones."""
+        done = []
+        for stage, d0 in zip(self._task.stages, self._initial_distances, strict=True):
+            d = stage.distance(self.env, obs, info)
+            span = d0 - stage.threshold
+            if d <= stage.threshold:
+                done.append(1.0)
+            elif span <= 1e-9:
+                done.append(0.0)
+            else:
+                done.append(float(np.clip((d0 - d) / span, 0.0, 1.0)))
+        # stage i is at least as complete as any later stage
+        completion = np.maximum.accumulate(np.array(done)[::-1])[::-1]
+        if completion[-1] >= 1.0:  # the last stage (hence every stage) complete (exactly 1, free of rounding in the weighted sum)
+            return 1.0
+        weights = np.array([s.weight for s in self._task.stages])
+        return float(np.clip(completion @ weights, 0.0, 1.0))
+
+    # -- rendering and simulator state ---------------------------------------------------------------------------
+    def _renderer(self, size: int) -> SceneRenderer:
+        if size not in self._renderers:
+            self._renderers[size] = SceneRenderer(self.env.model, size, size)
+        return self._renderers[size]
+
+    def render(self, size: int, hide_robot: bool = True) -> np.ndarray:
+        return self._renderer(size).render(self.env.data, self.spec.camera, hide_robot)
+
+    def sim_state(self) -> np.ndarray:
+        d = self.env.data
+        return np.concatenate([d.qpos, d.qvel, d.mocap_pos.ravel(), d.mocap_quat.ravel()])
+
+    def episode_state(self) -> np.ndarray:
+        m = self.env.model
+        return np.concatenate([m.body_pos.ravel(), m.body_quat.ravel(), m.site_pos.ravel()])
+
+    def _set_episode_state(self, state: np.ndarray) -> None:
+        m = self.env.model
+        nb, ns = m.nbody, m.nsite
+        m.body_pos[:] = state[: 3 * nb].reshape(nb, 3)
+        m.body_quat[:] = state[3 * nb : 7 * nb].reshape(nb, 4)
+        m.site_pos[:] = state[7 * nb : 7 * nb + 3 * ns].reshape(ns, 3)
+
+    def render_state(
+        self, sim_state: np.ndarray, episode_state: np.ndarray, size: int, hide_robot: bool = True
+    ) -> np.ndarray:
+        import mujoco
+
+        m = self.env.model
+        if self._render_data is None:
+            self._render_data = mujoco.MjData(m)
+        d = self._render_data
+        live = self.episode_state()
+        self._set_episode_state(episode_state)
+        try:
+            nq, nv, nm = m.nq, m.nv, m.nmocap
+            d.qpos[:] = sim_state[:nq]
+            d.qvel[:] = sim_state[nq : nq + nv]
+            d.mocap_pos[:] = sim_state[nq + nv : nq + nv + 3 * nm].reshape(nm, 3)
+            d.mocap_quat[:] = sim_state[nq + nv + 3 * nm :].reshape(nm, 4)
+            mujoco.mj_forward(m, d)
+            return self._renderer(size).render(d, self.spec.camera, hide_robot)
+        finally:
+            self._set_episode_state(live)
+
+    def state_dict(self) -> dict:
+        import mujoco
+
+        m, d = self.env.model, self.env.data
+        physics = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(m, d, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return {
+            "np_random": self.env.np_random.bit_generator.state,
+            "physics": physics,
+            "episode_state": self.episode_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        import mujoco
+
+        self.env.np_random.bit_generator.state = state["np_random"]
+        self._set_episode_state(state["episode_state"])
+        mujoco.mj_setState(self.env.model, self.env.data, state["physics"], mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(self.env.model, self.env.data)
+        self._needs_reset = True
+
+    # -- scripted expert -----------------------------------------------------------------------------------------
+    def expert_action(self, obs: np.ndarray) -> np.ndarray:
+        """Action of MetaWorld's own scripted expert policy for this task."""
+        from metaworld.policies import ENV_POLICY_MAP
+
+        if not hasattr(self, "_expert"):
+            self._expert = ENV_POLICY_MAP[self._task.env_id]()
+        return np.clip(self._expert.get_action(obs.astype(np.float64)), -1.0, 1.0).astype(np.float32)

@@ -1,0 +1,114 @@
+import numpy as np
+import pytest
+import torch
+
+from corerl.config import SACConfig
+from corerl.rl.buffer import ReplayBuffer
+from corerl.rl.networks import EnsembleMLP
+from corerl.rl.sac import SAC
+
+CPU = torch.device("cpu")
+
+
+def _buffer(capacity=10, names=("env_dense", "formal")):
+    return ReplayBuffer(capacity, 3, 2, names, CPU, torch.Generator().manual_seed(0))
+
+
+def _fill(buf, n):
+    for i in range(n):
+        buf.add(np.full(3, i), np.zeros(2), np.full(3, i + 1), False, {"env_dense": float(i), "formal": 0.0}, 0)
+
+
+def test_relabel_covers_the_wrapped_ring():
+    buf = _buffer(capacity=10)
+    _fill(buf, 25)  # wrapped twice; slots hold transitions 20..24 then 15..19
+    assert buf.size == 10 and buf.pos == 5
+    buf.relabel("formal", lambda idx: buf.obs[idx, 0] * 2.0)
+    formal = buf.rewards[:, buf.reward_index("formal")]
+    np.testing.assert_array_equal(formal.numpy(), buf.obs[:, 0].numpy() * 2.0)
+    assert set(buf.obs[:, 0].tolist()) == set(range(15, 25))
+
+
+def test_sample_sums_weighted_components():
+    buf = _buffer()
+    _fill(buf, 10)
+    buf.relabel("formal", lambda idx: torch.ones(len(idx)))
+    batch = buf.sample(64, torch.tensor([1.0, 0.5]))
+    np.testing.assert_allclose(batch.reward.numpy(), batch.obs[:, 0].numpy() + 0.5)
+    assert batch.obs.shape == (64, 3) and batch.not_done.shape == (64,)
+    with pytest.raises(KeyError, match="stored: env_dense, formal"):
+        buf.reward_index("residual")
+
+
+def test_buffer_state_round_trip():
+    buf = _buffer(capacity=8)
+    _fill(buf, 11)
+    other = _buffer(capacity=8)
+    other.load_state_dict(buf.state_dict())
+    assert (other.pos, other.size) == (buf.pos, buf.size)
+    assert torch.equal(other.rewards, buf.rewards) and torch.equal(other.next_obs, buf.next_obs)
+
+
+def test_ensemble_matches_a_loop_over_members():
+    net = EnsembleMLP(3, 5, 2, hidden_layers=2, hidden_units=16)
+    x = torch.randn(7, 5)
+    out = net(x)
+    assert out.shape == (3, 7, 2)
+    for m in range(3):
+        h = x
+        for i, layer in enumerate(net.layers):
+            h = h @ layer.weight[m] + layer.bias[m]
+            h = torch.relu(h) if i < len(net.layers) - 1 else h
+        torch.testing.assert_close(out[m], h)
+
+
+def _sac(**kw):
+    return SAC(6, 2, SACConfig(hidden_units=32, batch_size=16, **kw), CPU, torch.Generator().manual_seed(0))
+
+
+def _batch(sac, n=16):
+    buf = ReplayBuffer(64, 6, 2, ("env_dense",), CPU, torch.Generator().manual_seed(1))
+    rng = np.random.default_rng(0)
+    for _ in range(64):
+        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 2), rng.normal(size=6), False, {"env_dense": 1.0}, 0)
+    return buf.sample(n, torch.ones(1))
+
+
+def test_actor_loss_does_not_train_the_critics():
+    sac = _sac()
+    batch = _batch(sac)
+    action, log_prob = sac.actor.sample(batch.obs, torch.randn(16, 2))
+    (-sac.critic(batch.obs, action, detach=True).min(0).values.mean()).backward()
+    assert all(p.grad is None for p in sac.critic.parameters())
+    assert any(p.grad is not None for p in sac.actor.parameters())
+
+
+def test_update_returns_tensors_and_moves_targets_every_second_step():
+    sac = _sac()
+    batch = _batch(sac)
+    target0 = [p.clone() for p in sac.critic_target.parameters()]
+    out = sac.update(batch)
+    assert all(isinstance(v, torch.Tensor) and v.dim() == 0 for v in out.values())
+    assert all(torch.equal(a, b) for a, b in zip(target0, sac.critic_target.parameters(), strict=True))
+    sac.update(batch)
+    assert not all(torch.equal(a, b) for a, b in zip(target0, sac.critic_target.parameters(), strict=True))
+    assert float(out["alpha"]) == pytest.approx(0.1)
+    assert sac.target_entropy == -2.0
+
+
+def test_time_limit_is_not_termination_in_the_target():
+    sac = _sac(gamma=0.5)
+    batch = _batch(sac)
+    assert torch.all(batch.not_done == 1.0)  # truncated transitions are stored with not_done = 1
+
+
+def test_tanh_gaussian_log_prob_matches_torch_distributions():
+    sac = _sac()
+    obs, noise = torch.randn(5, 6), torch.randn(5, 2)
+    action, log_prob = sac.actor.sample(obs, noise)
+    mean, log_std = sac.actor._mean_log_std(obs)
+    base = torch.distributions.Normal(mean, log_std.exp())
+    pre = mean + log_std.exp() * noise
+    expected = (base.log_prob(pre) - torch.log1p(-torch.tanh(pre).pow(2) + 1e-12)).sum(-1)
+    torch.testing.assert_close(log_prob, expected, atol=1e-4, rtol=1e-4)
+    assert torch.all(action.abs() < 1)

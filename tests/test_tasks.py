@@ -1,0 +1,98 @@
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from corerl.errors import ConfigError
+from corerl.tasks import make_task, task_names, task_spec
+
+PAPER_DESCRIPTIONS = {
+    "metaworld/soccer": "to move the soccer ball into the goal.",
+    "metaworld/sweep-into": "to minimize the distance between the green cube and the hole.",
+    "metaworld/drawer-open": "to open the drawer.",
+    "metaworld/button-press": "to press the red button down completely from top to bottom",
+    "metaworld/dial-turn": "to turn the red line to the bottom of the dial",
+    "metaworld/hammer": "to hammer the grey nail completely in with a red hammer",
+    "metaworld/peg-insert": "to insert the green peg into the hole of the red block",
+}
+
+
+def test_registry_has_the_seven_paper_tasks():
+    assert set(task_names()) == set(PAPER_DESCRIPTIONS)
+    for name, text in PAPER_DESCRIPTIONS.items():
+        spec = task_spec(name)
+        assert spec.description == text
+        assert (spec.observation_dim, spec.action_dim, spec.episode_length, spec.vlm_image_size) == (39, 4, 500, 300)
+
+
+def test_unknown_task_names_the_valid_ones():
+    with pytest.raises(ConfigError, match="valid tasks: metaworld/soccer"):
+        task_spec("nope")
+
+
+def test_reward_info_slices_match_the_observation():
+    task = make_task("metaworld/drawer-open", seed=3)
+    obs = task.reset()
+    info = task.spec.reward_info
+    np.testing.assert_allclose(obs[info.slice_of("hand_pos")], task.env.get_endeff_pos(), atol=1e-5)
+    np.testing.assert_allclose(obs[info.target.slice], task.env._target_pos, atol=1e-6)
+    assert info.slice_of("first_obj_pos") == slice(4, 7)
+    text = info.prompt()
+    assert "first_obj_pos = observation[4:7]" in text and "target_pos = observation[36:39]" in text
+    assert "second_obj_pos" in task_spec("metaworld/hammer").reward_info.prompt()
+
+
+def test_positions_vary_between_episodes_and_repeat_per_seed():
+    a, b = make_task("metaworld/soccer", seed=1), make_task("metaworld/soccer", seed=1)
+    first = [a.reset() for _ in range(3)]
+    again = [b.reset() for _ in range(3)]
+    np.testing.assert_array_equal(np.stack(first), np.stack(again))
+    assert not np.allclose(first[0][4:7], first[1][4:7])  # object moved
+    assert not np.allclose(first[0][36:39], first[1][36:39])  # goal moved
+
+
+def test_step_api_and_time_limit_truncation():
+    task = make_task("metaworld/button-press", seed=0)
+    obs = task.reset()
+    assert obs.shape == (39,) and obs.dtype == np.float32
+    for t in range(500):
+        result = task.step(np.zeros(4, dtype=np.float32))
+        assert result.terminated is False
+        assert result.truncated == (t == 499)
+        assert 0.0 <= result.progress <= 1.0
+        assert set(result.rewards) == {"env_dense", "env_sparse"}
+    with pytest.raises(RuntimeError, match="reset"):
+        task.step(np.zeros(4, dtype=np.float32))
+
+
+def _expert_rollout(task, max_steps=500):
+    obs, progress, success = task.reset(), [], []
+    for _ in range(max_steps):
+        result = task.step(task.expert_action(obs))
+        obs = result.observation
+        progress.append(result.progress)
+        success.append(result.success)
+        if result.success:
+            break
+    return np.array(progress), np.array(success)
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_DESCRIPTIONS))
+def test_progress_rises_along_expert_rollouts_and_is_one_only_on_success(name):
+    task = make_task(name, seed=0)
+    rhos = []
+    for _ in range(4):
+        progress, success = _expert_rollout(task)
+        assert np.all(progress[success] == 1.0)
+        assert np.all(progress[~success] < 1.0)
+        if success[-1]:
+            rhos.append(spearmanr(np.arange(len(progress)), progress).statistic)
+    assert len(rhos) >= 3, "MetaWorld's scripted expert should solve most episodes"
+    assert np.mean(rhos) >= 0.9, rhos
+
+
+def test_random_actions_make_little_progress():
+    task = make_task("metaworld/peg-insert", seed=0)
+    rng = np.random.default_rng(0)
+    task.reset()
+    progress = [task.step(rng.uniform(-1, 1, 4).astype(np.float32)).progress for _ in range(500)]
+    assert max(progress) < 0.5
