@@ -70,13 +70,16 @@ def test_resume_continues_exactly(tmp_path):
     resumed.run()
     for a, b in zip(full.sac.actor.parameters(), resumed.sac.actor.parameters(), strict=True):
         assert torch.equal(a, b)
-    rows = lambda p: [(r["step"], r["return"], r["critic_loss"]) for r in csv.DictReader((p / "metrics.csv").open())]
+
+    def rows(p):
+        return [(r["step"], r["return"], r["critic_loss"]) for r in csv.DictReader((p / "metrics.csv").open())]
+
     assert rows(tmp_path / "full") == rows(tmp_path / "part")
 
 
 def test_cli_resume_after_a_kill(tmp_path):
     run = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "corerl", "train", "--preset", "smoke", "--steps", "3000", "--out", str(run)]
+    cmd = [sys.executable, "-m", "corerl", "train", "--preset", "smoke", "--steps", "2000", "--out", str(run)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     while not (run / "checkpoints" / "latest.pt").exists() and time.time() < deadline:
@@ -86,8 +89,8 @@ def test_cli_resume_after_a_kill(tmp_path):
     proc.wait()
     assert main(["train", "--resume", str(run)]) == 0
     steps = [int(r["step"]) for r in csv.DictReader((run / "metrics.csv").open())]
-    assert steps == list(range(500, 3001, 500))
-    assert json.loads((run / "summary.json").read_text())["steps"] == 3000
+    assert steps == list(range(500, 2001, 500))
+    assert json.loads((run / "summary.json").read_text())["steps"] == 2000
 
 
 def test_refuses_to_overwrite_a_run(tmp_path):

@@ -28,11 +28,22 @@ def _add_config_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = 
         default = getattr(cls(), f.name)
         kind = type(default)
         if kind is bool:
-            parser.add_argument(flag, dest=prefix + f.name, action=argparse.BooleanOptionalAction, default=None,
-                                help=f"{docs.get(f.name, '')} (default: {default})")
+            parser.add_argument(
+                flag,
+                dest=prefix + f.name,
+                action=argparse.BooleanOptionalAction,
+                default=None,
+                help=f"{docs.get(f.name, '')} (default: {default})",
+            )
         else:
-            parser.add_argument(flag, dest=prefix + f.name, type=kind, default=None, metavar=kind.__name__.upper(),
-                                help=f"{docs.get(f.name, '')} (default: {default})")
+            parser.add_argument(
+                flag,
+                dest=prefix + f.name,
+                type=kind,
+                default=None,
+                metavar=kind.__name__.upper(),
+                help=f"{docs.get(f.name, '')} (default: {default})",
+            )
 
 
 def _overrides(args: argparse.Namespace) -> dict:
@@ -56,9 +67,16 @@ def _build_parser() -> argparse.ArgumentParser:
     sub.add_parser("methods", help="list the methods")
     train = sub.add_parser("train", help="train a policy", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     train.add_argument("--preset", default="metaworld", choices=list(PRESETS), help="named settings to start from")
-    train.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<task>_<method>_s<seed>_<time>)")
-    train.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR",
-                       help="continue the run in RUN_DIR from its last checkpoint (other flags are ignored)")
+    train.add_argument(
+        "--out", type=Path, default=None, help="run folder (default: runs/<task>_<method>_s<seed>_<time>)"
+    )
+    train.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR from its last checkpoint (other flags are ignored)",
+    )
     _add_config_flags(train, TrainConfig)
     group = train.add_argument_group("SAC")
     _add_config_flags(group, SACConfig, prefix="sac.")
@@ -114,8 +132,14 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     trainer = Trainer(config, args.run_dir, resume=True)
     success, ret = trainer.evaluate(args.episodes, video_size=config.video_size)
     video = write_mp4(args.run_dir / "videos" / f"eval_step{trainer.step}.mp4", trainer.last_video)
-    result = {"run": str(args.run_dir), "step": trainer.step, "episodes": args.episodes, "success_rate": success,
-              "mean_return": ret, "video": str(video)}
+    result = {
+        "run": str(args.run_dir),
+        "step": trainer.step,
+        "episodes": args.episodes,
+        "success_rate": success,
+        "mean_return": ret,
+        "video": str(video),
+    }
     (args.run_dir / f"eval_step{trainer.step}.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
 
@@ -124,8 +148,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``corerl`` console script."""
     args = _build_parser().parse_args(argv)
     try:
-        {"tasks": lambda: _cmd_tasks(), "methods": lambda: _cmd_methods(), "train": lambda: _cmd_train(args),
-         "eval": lambda: _cmd_eval(args)}[args.command]()
+        {
+            "tasks": lambda: _cmd_tasks(),
+            "methods": lambda: _cmd_methods(),
+            "train": lambda: _cmd_train(args),
+            "eval": lambda: _cmd_eval(args),
+        }[args.command]()
     except CorerlError as err:
         sys.stderr.write(f"corerl: error: {err}\n")
         return 2

@@ -76,7 +76,7 @@ class TrainConfig:
     tensorboard: bool = True
     """Also log to TensorBoard (``tb/`` in the run folder)."""
     torch_threads: int = 2
-    """torch CPU threads (on 2 cores, 2 threads ran SAC about 1.7x faster than 1 with env rewards)."""
+    """torch CPU threads for the SAC update (the machine's core count is a good start)."""
     device: str = "cpu"
     """torch device for networks and replay buffer (``cpu`` or ``cuda``)."""
     progress_bar: bool = True
@@ -90,8 +90,15 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fold-cloth": {"sac": {"hidden_layers": 3, "hidden_units": 1024, "lr": 5e-4, "batch_size": 1024}},
     "demo": {"steps": 30_000, "eval_every": 5_000, "eval_episodes": 5, "checkpoint_every": 10_000},
     "smoke": {
-        "steps": 1_000, "random_steps": 200, "eval_every": 500, "eval_episodes": 1, "checkpoint_every": 500,
-        "video": False, "tensorboard": False, "progress_bar": False,
+        "steps": 1_000,
+        "random_steps": 200,
+        "eval_every": 500,
+        "eval_episodes": 1,
+        "checkpoint_every": 500,
+        "video": False,
+        "tensorboard": False,
+        "progress_bar": False,
+        "torch_threads": 1,
         "sac": {"hidden_units": 32, "batch_size": 64},
     },
 }
@@ -132,10 +139,25 @@ def apply_overrides(config: Any, overrides: dict[str, Any]) -> Any:
 def validate(config: Any) -> Any:
     """Check value ranges; raises :class:`ConfigError` with one line naming the bad field."""
     positive = {
-        "SACConfig": ("hidden_layers", "hidden_units", "lr", "alpha_lr", "batch_size", "init_temperature",
-                      "target_update_every"),
-        "TrainConfig": ("steps", "eval_every", "eval_episodes", "checkpoint_every", "buffer_capacity",
-                        "frame_size", "video_size", "torch_threads"),
+        "SACConfig": (
+            "hidden_layers",
+            "hidden_units",
+            "lr",
+            "alpha_lr",
+            "batch_size",
+            "init_temperature",
+            "target_update_every",
+        ),
+        "TrainConfig": (
+            "steps",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "buffer_capacity",
+            "frame_size",
+            "video_size",
+            "torch_threads",
+        ),
     }.get(type(config).__name__, ())
     for name in positive:
         if getattr(config, name) <= 0:

@@ -8,8 +8,20 @@ import sys
 from pathlib import Path
 
 COLUMNS = (
-    "step", "episode", "return", "success", "progress", "eval_success", "eval_return", "critic_loss",
-    "actor_loss", "alpha", "entropy", "q", "steps_per_s", "wall_s",
+    "step",
+    "episode",
+    "return",
+    "success",
+    "progress",
+    "eval_success",
+    "eval_return",
+    "critic_loss",
+    "actor_loss",
+    "alpha",
+    "entropy",
+    "q",
+    "steps_per_s",
+    "wall_s",
 )
 """Columns of ``metrics.csv``: one row per training episode; the ``eval_*`` columns are filled on rows where an
 evaluation ran (``success`` = the training episode solved the task at some step)."""
@@ -75,8 +87,9 @@ class ProgressBar:
         if enabled:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, file=sys.stderr,
-                             smoothing=0.05)
+            self._bar = tqdm(
+                total=total, initial=initial, unit="step", dynamic_ncols=True, file=sys.stderr, smoothing=0.05
+            )
         self._pending = 0
 
     def advance(self, steps: int = 1) -> None:

@@ -50,8 +50,12 @@ class Trainer:
         needs_frames = self.method.needs_frames
         sim_dim = len(self.task.sim_state()) if needs_frames else None
         self.buffer = ReplayBuffer(
-            min(config.buffer_capacity, config.steps), self.spec.observation_dim, self.spec.action_dim,
-            reward_names, self.device, self.generator,
+            min(config.buffer_capacity, config.steps),
+            self.spec.observation_dim,
+            self.spec.action_dim,
+            reward_names,
+            self.device,
+            self.generator,
             frame_shape=(config.frame_size, config.frame_size, 3) if needs_frames else None,
             sim_state_dim=sim_dim,
         )
@@ -85,7 +89,8 @@ class Trainer:
         next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         obs = None
         try:
-            while self.step < stop:
+            # a stop inside an episode runs on to the episode's end, where checkpoints are taken
+            while (self.step < stop or obs is not None) and self.step < cfg.steps:
                 if obs is None:
                     obs = self.task.reset()
                     if self.buffer.sim_states is not None:
@@ -99,8 +104,7 @@ class Trainer:
                 frame = self.task.render(cfg.frame_size) if self.buffer.frames is not None else None
                 sim = self.task.sim_state() if self.buffer.sim_states is not None else None
                 rewards = self._transition_rewards(result.rewards)
-                self.buffer.add(obs, action, result.observation, result.terminated, rewards, self.episode,
-                                frame, sim)
+                self.buffer.add(obs, action, result.observation, result.terminated, rewards, self.episode, frame, sim)
                 ep_return += result.rewards["env_dense"]
                 ep_success |= result.success
                 ep_progress = result.progress
@@ -115,15 +119,20 @@ class Trainer:
                     updates_since_row += 1
                 for hook in self.hooks:
                     if self.step >= hook.start and self.step % hook.every == 0:
-                        self.log.scalars(self.step, {f"{hook.name}/{k}": v for k, v in hook.run(self, self.step).items()})
+                        self.log.scalars(
+                            self.step, {f"{hook.name}/{k}": v for k, v in hook.run(self, self.step).items()}
+                        )
 
-                if result.terminated or result.truncated:
+                if result.terminated or result.truncated or self.step >= cfg.steps:
                     obs = None
                     self.episode += 1
                     now = time.perf_counter()
                     row = {
-                        "step": self.step, "episode": self.episode, "return": round(ep_return, 4),
-                        "success": int(ep_success), "progress": round(ep_progress, 4),
+                        "step": self.step,
+                        "episode": self.episode,
+                        "return": round(ep_return, 4),
+                        "success": int(ep_success),
+                        "progress": round(ep_progress, 4),
                     }
                     if updates_since_row:  # the one host sync per episode
                         row.update({k: round(float(v) / updates_since_row, 6) for k, v in metrics.items()})
@@ -195,10 +204,16 @@ class Trainer:
         path = self.run_dir / CHECKPOINT
         path.parent.mkdir(parents=True, exist_ok=True)
         state = {
-            "step": self.step, "episode": self.episode, "wall_s": self.wall_s, "eval_history": self.eval_history,
-            "sac": self.sac.state_dict(), "buffer": self.buffer.state_dict(),
-            "rng": self.rng.bit_generator.state, "generator": self.generator.get_state(),
-            "task": self.task.state_dict(), "eval_task": self.eval_task.state_dict(),
+            "step": self.step,
+            "episode": self.episode,
+            "wall_s": self.wall_s,
+            "eval_history": self.eval_history,
+            "sac": self.sac.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(),
+            "task": self.task.state_dict(),
+            "eval_task": self.eval_task.state_dict(),
             "config": asdict(self.config),
         }
         tmp = path.with_suffix(".tmp")
@@ -230,15 +245,22 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
     history = trainer.eval_history
     final = history[-1] if history else (trainer.step, math.nan, math.nan)
     return {
-        "task": trainer.config.task, "method": trainer.method.name, "paper_row": trainer.method.paper_row,
-        "seed": trainer.config.seed, "steps": trainer.step,
-        "final_eval_success": final[1], "final_eval_return": final[2],
+        "task": trainer.config.task,
+        "method": trainer.method.name,
+        "paper_row": trainer.method.paper_row,
+        "seed": trainer.config.seed,
+        "steps": trainer.step,
+        "final_eval_success": final[1],
+        "final_eval_return": final[2],
         "best_eval_success": max((s for _, s, _ in history), default=math.nan),
         "steps_to_80pct_success": steps_to_reach(history, 0.8),
         "eval_curve": [{"step": s, "success": v, "return": r} for s, v, r in history],
         "wall_hours": round(trainer.wall_s / 3600, 4),
         "steps_per_s": round(trainer.step / max(trainer.wall_s, 1e-9), 1),
-        "labels": 0, "images_sent": 0, "tokens": 0, "cost_usd": 0.0,
+        "labels": 0,
+        "images_sent": 0,
+        "tokens": 0,
+        "cost_usd": 0.0,
         "video": str(video.relative_to(trainer.run_dir)) if video else None,
     }
 

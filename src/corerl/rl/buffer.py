@@ -40,9 +40,17 @@ class ReplayBuffer:
         sim_state_dim: Size of the per-step simulator state to store (float64, host memory), or None.
     """
 
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int, reward_names: tuple[str, ...],
-                 device: torch.device, generator: torch.Generator, frame_shape: tuple[int, int, int] | None = None,
-                 sim_state_dim: int | None = None) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        reward_names: tuple[str, ...],
+        device: torch.device,
+        generator: torch.Generator,
+        frame_shape: tuple[int, int, int] | None = None,
+        sim_state_dim: int | None = None,
+    ) -> None:
         if len(set(reward_names)) != len(reward_names) or not reward_names:
             raise ValueError(f"reward_names must be unique and non-empty, got {reward_names}")
         self.capacity = capacity
@@ -55,8 +63,9 @@ class ReplayBuffer:
         self.action = torch.zeros(capacity, act_dim, **f32)
         self.rewards = torch.zeros(capacity, len(reward_names), **f32)
         self.not_done = torch.zeros(capacity, **f32)
-        self.frames = None if frame_shape is None else torch.zeros(capacity, *frame_shape, dtype=torch.uint8,
-                                                                   device=device)
+        self.frames = (
+            None if frame_shape is None else torch.zeros(capacity, *frame_shape, dtype=torch.uint8, device=device)
+        )
         self.episode = np.zeros(capacity, dtype=np.int64)
         self.sim_states = None if sim_state_dim is None else np.zeros((capacity, sim_state_dim), dtype=np.float64)
         self.episode_states: dict[int, np.ndarray] = {}
@@ -65,8 +74,9 @@ class ReplayBuffer:
         # on the CPU, numpy views write one transition without torch's per-call overhead
         self._host = device.type == "cpu"
         if self._host:
-            self._np = {name: getattr(self, name).numpy() for name in ("obs", "next_obs", "action", "rewards",
-                                                                         "not_done")}
+            self._np = {
+                name: getattr(self, name).numpy() for name in ("obs", "next_obs", "action", "rewards", "not_done")
+            }
             self._np_frames = None if self.frames is None else self.frames.numpy()
 
     def reward_index(self, name: str) -> int:
@@ -76,9 +86,17 @@ class ReplayBuffer:
         except ValueError:
             raise KeyError(f"no reward component {name!r}; stored: {', '.join(self.reward_names)}") from None
 
-    def add(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray, terminated: bool,
-            rewards: dict[str, float], episode: int, frame: np.ndarray | None = None,
-            sim_state: np.ndarray | None = None) -> int:
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: bool,
+        rewards: dict[str, float],
+        episode: int,
+        frame: np.ndarray | None = None,
+        sim_state: np.ndarray | None = None,
+    ) -> int:
         """Store one transition; ``rewards`` must name every component. Returns its index."""
         i = self.pos
         row = [rewards[name] for name in self.reward_names]
@@ -116,8 +134,9 @@ class ReplayBuffer:
     def sample(self, batch_size: int, weights: torch.Tensor) -> Batch:
         """Uniform minibatch; ``weights[k]`` scales reward component ``k`` in the summed reward."""
         idx = torch.randint(0, self.size, (batch_size,), generator=self.generator, device=self.device)
-        return Batch(self.obs[idx], self.action[idx], self.rewards[idx] @ weights, self.next_obs[idx],
-                     self.not_done[idx], idx)
+        return Batch(
+            self.obs[idx], self.action[idx], self.rewards[idx] @ weights, self.next_obs[idx], self.not_done[idx], idx
+        )
 
     def relabel(self, name: str, fn: Callable[[torch.Tensor], torch.Tensor], chunk: int = 65_536) -> None:
         """Recompute component ``name`` for every stored transition, ``fn(indices) -> rewards``, in chunks."""
@@ -130,9 +149,15 @@ class ReplayBuffer:
         """All stored data (only the filled part)."""
         n = self.size
         state = {
-            "obs": self.obs[:n].cpu(), "next_obs": self.next_obs[:n].cpu(), "action": self.action[:n].cpu(),
-            "rewards": self.rewards[:n].cpu(), "not_done": self.not_done[:n].cpu(),
-            "episode": self.episode[:n].copy(), "pos": self.pos, "size": n, "reward_names": self.reward_names,
+            "obs": self.obs[:n].cpu(),
+            "next_obs": self.next_obs[:n].cpu(),
+            "action": self.action[:n].cpu(),
+            "rewards": self.rewards[:n].cpu(),
+            "not_done": self.not_done[:n].cpu(),
+            "episode": self.episode[:n].copy(),
+            "pos": self.pos,
+            "size": n,
+            "reward_names": self.reward_names,
             "episode_states": dict(self.episode_states),
         }
         if self.frames is not None:

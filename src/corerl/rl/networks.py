@@ -63,8 +63,9 @@ class TwinCritic(nn.Module):
 class TanhGaussianActor(nn.Module):
     """Squashed Gaussian policy, written out by hand (no ``torch.distributions`` objects on the hot path)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_layers: int, hidden_units: int,
-                 log_std_min: float, log_std_max: float) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden_layers: int, hidden_units: int, log_std_min: float, log_std_max: float
+    ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         size = obs_dim

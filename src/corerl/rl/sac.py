@@ -29,18 +29,21 @@ class SAC:
         generator: Source of the policy's sampling noise (part of the run's seeded state).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, device: torch.device,
-                 generator: torch.Generator) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, config: SACConfig, device: torch.device, generator: torch.Generator
+    ) -> None:
         self.config = config
         self.device = device
         self.generator = generator
         self.act_dim = act_dim
-        self.actor = TanhGaussianActor(obs_dim, act_dim, config.hidden_layers, config.hidden_units,
-                                       config.log_std_min, config.log_std_max).to(device)
+        self.actor = TanhGaussianActor(
+            obs_dim, act_dim, config.hidden_layers, config.hidden_units, config.log_std_min, config.log_std_max
+        ).to(device)
         self.critic = TwinCritic(obs_dim, act_dim, config.hidden_layers, config.hidden_units).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = torch.tensor(float(torch.tensor(config.init_temperature).log()), device=device,
-                                      requires_grad=True)
+        self.log_alpha = torch.tensor(
+            float(torch.tensor(config.init_temperature).log()), device=device, requires_grad=True
+        )
         self.target_entropy = -float(act_dim)
         self.actor_optim = _adam(self.actor.parameters(), config.lr)
         self.critic_optim = _adam(self.critic.parameters(), config.lr)

@@ -53,4 +53,3 @@ def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_
             if solved_at is not None and (step - solved_at >= settle_steps or result.truncated):
                 return start, task.render(size)
     raise RuntimeError(f"the scripted expert of {name} did not succeed in {max_tries} episodes")
-

@@ -82,34 +82,62 @@ def _place(threshold: float, weight: float = 0.8) -> ProgressStage:
 
 _TASKS: dict[str, _MetaWorldTask] = {
     "soccer": _MetaWorldTask(
-        "soccer-v3", "Soccer", "to move the soccer ball into the goal.", "the soccer ball", None,
+        "soccer-v3",
+        "Soccer",
+        "to move the soccer ball into the goal.",
+        "the soccer ball",
+        None,
         "the position of the goal the ball must enter",
-        CameraSpec((0.0, 0.75, 0.05), 0.75, 0.0, -35.0), (_reach(), _place(0.07)),
+        CameraSpec((0.0, 0.75, 0.05), 0.75, 0.0, -35.0),
+        (_reach(), _place(0.07)),
     ),
     "sweep-into": _MetaWorldTask(
-        "sweep-into-v3", "Sweep Into", "to minimize the distance between the green cube and the hole.",
-        "the green cube", None, "the position of the hole",
-        CameraSpec((0.0, 0.72, 0.0), 0.55, 90.0, -60.0), (_reach(), _place(0.05)),
+        "sweep-into-v3",
+        "Sweep Into",
+        "to minimize the distance between the green cube and the hole.",
+        "the green cube",
+        None,
+        "the position of the hole",
+        CameraSpec((0.0, 0.72, 0.0), 0.55, 90.0, -60.0),
+        (_reach(), _place(0.05)),
     ),
     "drawer-open": _MetaWorldTask(
-        "drawer-open-v3", "Drawer Open", "to open the drawer.", "the drawer handle", None,
+        "drawer-open-v3",
+        "Drawer Open",
+        "to open the drawer.",
+        "the drawer handle",
+        None,
         "the position of the drawer handle when the drawer is fully open",
-        CameraSpec((0.0, 0.75, 0.1), 0.9, 135.0, -30.0), (_reach(), _place(0.03)),
+        CameraSpec((0.0, 0.75, 0.1), 0.9, 135.0, -30.0),
+        (_reach(), _place(0.03)),
     ),
     "button-press": _MetaWorldTask(
-        "button-press-v3", "Button Press", "to press the red button down completely from top to bottom",
-        "the red button", None, "the position of the button when it is pressed completely",
-        CameraSpec((0.0, 0.8, 0.12), 0.7, 135.0, -25.0), (_reach(), _place(0.02)),
+        "button-press-v3",
+        "Button Press",
+        "to press the red button down completely from top to bottom",
+        "the red button",
+        None,
+        "the position of the button when it is pressed completely",
+        CameraSpec((0.0, 0.8, 0.12), 0.7, 135.0, -25.0),
+        (_reach(), _place(0.02)),
     ),
     "dial-turn": _MetaWorldTask(
-        "dial-turn-v3", "Dial Turn", "to turn the red line to the bottom of the dial", "the tip of the dial's red line",
-        None, "the position the tip of the red line must reach",
+        "dial-turn-v3",
+        "Dial Turn",
+        "to turn the red line to the bottom of the dial",
+        "the tip of the dial's red line",
+        None,
+        "the position the tip of the red line must reach",
         CameraSpec((0.0, 0.7, 0.05), 0.4, 90.0, -65.0),
         (_reach(), ProgressStage("dial angle", _dial_angle_left, 0.0, 0.7), _place(0.07, 0.1)),
     ),
     "hammer": _MetaWorldTask(
-        "hammer-v3", "Hammer", "to hammer the grey nail completely in with a red hammer", "the red hammer",
-        "the grey nail", "the position in front of the nail head that the hammer head should strike",
+        "hammer-v3",
+        "Hammer",
+        "to hammer the grey nail completely in with a red hammer",
+        "the red hammer",
+        "the grey nail",
+        "the position in front of the nail head that the hammer head should strike",
         CameraSpec((0.1, 0.7, 0.1), 0.9, 135.0, -30.0),
         (
             _reach(),
@@ -118,9 +146,14 @@ _TASKS: dict[str, _MetaWorldTask] = {
         ),
     ),
     "peg-insert": _MetaWorldTask(
-        "peg-insert-side-v3", "Peg Insert", "to insert the green peg into the hole of the red block",
-        "the green peg", None, "the position inside the hole of the red block",
-        CameraSpec((-0.1, 0.65, 0.08), 0.9, 135.0, -30.0), (_reach(), _place(0.07)),
+        "peg-insert-side-v3",
+        "Peg Insert",
+        "to insert the green peg into the hole of the red block",
+        "the green peg",
+        None,
+        "the position inside the hole of the red block",
+        CameraSpec((-0.1, 0.65, 0.08), 0.9, 135.0, -30.0),
+        (_reach(), _place(0.07)),
     ),
 }
 
@@ -258,7 +291,9 @@ class MetaWorldTask:
                 done.append(float(np.clip((d0 - d) / span, 0.0, 1.0)))
         # stage i is at least as complete as any later stage
         completion = np.maximum.accumulate(np.array(done)[::-1])[::-1]
-        if completion[-1] >= 1.0:  # the last stage (hence every stage) complete (exactly 1, free of rounding in the weighted sum)
+        if (
+            completion[-1] >= 1.0
+        ):  # the last stage (hence every stage) complete (exactly 1, free of rounding in the weighted sum)
             return 1.0
         weights = np.array([s.weight for s in self._task.stages])
         return float(np.clip(completion @ weights, 0.0, 1.0))

@@ -1,7 +1,7 @@
 """Fast headless offscreen rendering of MuJoCo scenes.
 
-Shadows, reflections, skybox and multisampling are off (about 80 ms -> 5-8 ms per frame on a CPU with
-llvmpipe). The backend is chosen once per process: ``MUJOCO_GL`` if set, else EGL, then OSMesa.
+Shadows, reflections, skybox and multisampling are off: on a CPU (EGL on llvmpipe) they dominate the cost of a
+frame. The backend is chosen once per process: ``MUJOCO_GL`` if set, else EGL, then OSMesa.
 Frames are returned upright (row 0 is the top of the image), uint8 ``[H, W, 3]``.
 """
 
