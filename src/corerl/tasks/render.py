@@ -58,6 +58,7 @@ class CameraSpec:
 
 
 _LIVE_RENDERERS: weakref.WeakSet = weakref.WeakSet()
+_EXIT_HOOK = []  # non-empty once the exit hook is registered
 
 
 def _close_renderers() -> None:
@@ -81,8 +82,9 @@ class SceneRenderer:
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
         self._renderer = mujoco.Renderer(model, height=height, width=width)
-        if not _LIVE_RENDERERS:
+        if not _EXIT_HOOK:
             atexit.register(_close_renderers)  # registered after mujoco's own EGL teardown, so it runs first
+            _EXIT_HOOK.append(True)
         _LIVE_RENDERERS.add(self)
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
