@@ -9,7 +9,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from corerl.config import PRESETS, SACConfig, TrainConfig, apply_overrides, field_docs, preset
+from corerl.config import PRESETS, TeacherConfig, TrainConfig, apply_overrides, field_docs, preset
 from corerl.errors import CorerlError
 
 
@@ -20,44 +20,57 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_config_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
+    """One flag per dataclass field (``--a.b-c`` for nested ones); dests are the dotted field paths."""
     docs = field_docs(cls)
+    nested = []
     for f in dataclasses.fields(cls):
-        if dataclasses.is_dataclass(f.type) or f.name == "sac":
+        default = getattr(cls(), f.name)
+        if dataclasses.is_dataclass(default):
+            nested.append((f.name, type(default)))
             continue
         flag = f"--{prefix}{f.name.replace('_', '-')}"
-        default = getattr(cls(), f.name)
-        kind = type(default)
-        if kind is bool:
+        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        if isinstance(default, bool):
             parser.add_argument(
-                flag,
-                dest=prefix + f.name,
-                action=argparse.BooleanOptionalAction,
-                default=None,
-                help=f"{docs.get(f.name, '')} (default: {default})",
+                flag, dest=prefix + f.name, action=argparse.BooleanOptionalAction, default=None, help=help_text
             )
         else:
+            kind = type(default)
             parser.add_argument(
-                flag,
-                dest=prefix + f.name,
-                type=kind,
-                default=None,
-                metavar=kind.__name__.upper(),
-                help=f"{docs.get(f.name, '')} (default: {default})",
+                flag, dest=prefix + f.name, type=kind, default=None, metavar=kind.__name__.upper(), help=help_text
             )
+    for name, sub in nested:
+        group = parser.add_argument_group(f"{prefix}{name}") if not prefix else parser
+        _add_config_flags(group, sub, prefix=f"{prefix}{name}.")
 
 
-def _overrides(args: argparse.Namespace) -> dict:
-    train, sac = {}, {}
+def _overrides(args: argparse.Namespace, cls: type = TrainConfig) -> dict:
+    """Nested override dict from the dotted dests that were given on the command line."""
+    out: dict = {}
+    top = {f.name for f in dataclasses.fields(cls)}
     for key, value in vars(args).items():
-        if value is None:
+        if value is None or key.split(".")[0] not in top:
             continue
-        if key.startswith("sac."):
-            sac[key[4:]] = value
-        elif key in {f.name for f in dataclasses.fields(TrainConfig)}:
-            train[key] = value
-    if sac:
-        train["sac"] = sac
-    return train
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def _dotted(args: argparse.Namespace, prefix: str) -> dict:
+    """Nested overrides from the given flags whose dests start with ``prefix`` (the prefix removed)."""
+    out: dict = {}
+    for key, value in vars(args).items():
+        if value is None or not key.startswith(prefix):
+            continue
+        node = out
+        *parents, leaf = key[len(prefix) :].split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -65,7 +78,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("tasks", help="list the tasks")
     sub.add_parser("methods", help="list the methods")
-    train = sub.add_parser("train", help="train a policy", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    train = sub.add_parser("train", help="train a policy")
     train.add_argument("--preset", default="metaworld", choices=list(PRESETS), help="named settings to start from")
     train.add_argument(
         "--out", type=Path, default=None, help="run folder (default: runs/<task>_<method>_s<seed>_<time>)"
@@ -78,12 +91,49 @@ def _build_parser() -> argparse.ArgumentParser:
         help="continue the run in RUN_DIR from its last checkpoint (other flags are ignored)",
     )
     _add_config_flags(train, TrainConfig)
-    group = train.add_argument_group("SAC")
-    _add_config_flags(group, SACConfig, prefix="sac.")
     evaluate = sub.add_parser("eval", help="evaluate a run's final policy and write a video")
     evaluate.add_argument("run_dir", type=Path)
     evaluate.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
+    stats = sub.add_parser("teacher-stats", help="label quality of a teacher against true progress (paper Fig. 5)")
+    stats.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
+    stats.add_argument("--pairs", type=int, default=1000, help="segment pairs to label")
+    stats.add_argument("--episodes", type=int, default=20, help="rollout episodes (random mixed with the expert)")
+    stats.add_argument("--segment", type=int, default=20, help="segment length")
+    stats.add_argument("--batch", type=int, default=20, help="pairs per query session")
+    stats.add_argument("--seed", type=int, default=0, help="seed of rollouts, sampling and teacher")
+    stats.add_argument("--out", type=Path, default=None, help="folder for the cache and query logs (vlm teacher)")
+    _add_config_flags(stats, TeacherConfig, prefix="teacher.")
+    stats.add_argument("--teacher", dest="teacher.teacher", default=None, help="shortcut for --teacher.teacher")
     return parser
+
+
+def _cmd_teacher_stats(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from corerl.analysis.labels import label_stats
+    from corerl.feedback.teachers import make_teacher
+    from corerl.rollouts import collect
+    from corerl.segments import UniformSampler
+    from corerl.tasks import make_task, task_spec
+
+    spec = task_spec(args.task)
+    teacher_overrides = _dotted(args, "teacher.")
+    config = apply_overrides(TeacherConfig(), teacher_overrides)
+    vlm = config.teacher == "vlm"
+    buffer = collect(args.task, args.episodes, args.seed, sim_states=vlm)
+    teacher = make_teacher(config, args.seed, make_task(args.task, args.seed) if vlm else None, args.out)
+    pairs = UniformSampler(args.segment, np.random.default_rng(args.seed + 1)).sample(buffer, args.pairs)
+    labels = []
+    for k in range(0, len(pairs), args.batch):
+        labels += teacher.label(pairs[k : k + args.batch])
+    stats = label_stats(pairs, labels)
+    offline = " (offline stand-in)" if teacher.offline else ""
+    print(f"{spec.name}  teacher {teacher.name}{offline}  pairs {stats['pairs']}  failed {stats['failed']}")
+    print(
+        f"correct {stats['correct_pct']:.1f} %  incorrect {stats['incorrect_pct']:.1f} %  "
+        f"no preference {stats['no_preference_pct']:.1f} %  score Spearman rho {stats['score_spearman']:.3f}"
+    )
+    print("paper (Fig. 5, video level, real VLM): correct 51.5 %  incorrect 15.0 %  no preference 33.5 %  rho 0.48")
 
 
 def _cmd_tasks() -> None:
@@ -153,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             "methods": lambda: _cmd_methods(),
             "train": lambda: _cmd_train(args),
             "eval": lambda: _cmd_eval(args),
+            "teacher-stats": lambda: _cmd_teacher_stats(args),
         }[args.command]()
     except CorerlError as err:
         sys.stderr.write(f"corerl: error: {err}\n")

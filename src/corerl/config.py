@@ -46,6 +46,82 @@ class SACConfig:
 
 
 @dataclass
+class ProviderConfig:
+    """An OpenAI-compatible LLM/VLM endpoint (OpenAI, Gemini's compatible endpoint, vLLM, SGLang, Ollama, ...)."""
+
+    provider: str = "openai"
+    """Preset that fills base_url, model, key variable and prices: openai, gemini, vllm, sglang, ollama, llamacpp."""
+    base_url: str = ""
+    """Endpoint URL; empty = the preset's."""
+    model: str = ""
+    """Model id (logged per run); empty = the preset's (paper: gpt-4.1-mini, gemini-2.0-flash, Qwen3-VL-8B)."""
+    api_key_env: str = ""
+    """Environment variable holding the API key (keys are never read from configs); empty = the preset's."""
+    timeout_s: float = 120.0
+    """Per-request timeout in seconds."""
+    max_retries: int = 6
+    """Retries on 429 / 5xx / timeouts / connection errors / malformed bodies (never on other 4xx)."""
+    backoff_s: float = 1.0
+    """First retry delay; doubles per retry, with 0-25 % jitter, unless the server says when to retry."""
+    max_backoff_s: float = 60.0
+    """Longest single retry delay."""
+    concurrency: int = 8
+    """Requests in flight at once."""
+    requests_per_minute: float = 0.0
+    """Client-side rate limit (0 = none)."""
+    temperature: float = 0.0
+    """Sampling temperature."""
+    max_tokens: int = 1500
+    """Completion-token cap per request (also the worst case the budget reserves)."""
+    price_input_per_mtok: float = -1.0
+    """Dollars per million input tokens; negative = the preset's price table."""
+    price_output_per_mtok: float = -1.0
+    """Dollars per million output tokens; negative = the preset's price table."""
+    image_tokens: int = 1000
+    """Input tokens reserved per image before a request (an upper bound; actual usage is charged after)."""
+    budget_usd: float = 10.0
+    """Hard dollar cap for the run: a request that could cross it is not sent (BudgetExceeded)."""
+    cache: str = "use"
+    """Query cache: use (read and write), replay (a miss is an error, no requests), off."""
+    cache_path: str = ""
+    """sqlite file of the query cache; empty = ``query_cache.sqlite`` in the run folder (share one to reuse)."""
+    check_images: bool = True
+    """Before the first VLM query, check that the backend really sees images (text-only servers ignore them)."""
+
+
+@dataclass
+class TeacherConfig:
+    """Where preference labels come from (paper: a VLM; offline: a calibrated simulated VLM or B-Pref's teacher)."""
+
+    teacher: str = "simulated"
+    """simulated (offline VLM stand-in from ground-truth progress), scripted (B-Pref), vlm (a real VLM)."""
+    frames_per_clip: int = 3
+    """Frames of each segment shown to the VLM (paper: 3)."""
+    correct: float = 0.515
+    """Simulated VLM: share of correct labels on uniformly sampled pairs (paper Fig. 5, video level)."""
+    incorrect: float = 0.150
+    """Simulated VLM: share of incorrect labels on uniformly sampled pairs."""
+    score_spearman: float = 0.48
+    """Simulated VLM: Spearman rho of its per-frame completion scores with true progress (paper: 0.48)."""
+    max_no_preference: float = 0.9
+    """Simulated VLM: chance of "no preference" for the closest pairs (falls with how different the clips are)."""
+    max_error: float = 0.5
+    """Simulated VLM: chance of a wrong answer for the closest answered pairs (a coin flip)."""
+    beta: float = 0.0
+    """Scripted teacher: Bradley-Terry rationality (0 = perfectly rational)."""
+    gamma: float = 1.0
+    """Scripted teacher: myopic discount of earlier steps (1 = none)."""
+    eps_mistake: float = 0.0
+    """Scripted teacher: probability of flipping a label."""
+    eps_skip: float = 0.0
+    """Scripted teacher: skip pairs whose best return is below eps_skip x margin."""
+    eps_equal: float = 0.0
+    """Scripted teacher: "no preference" when returns differ by less than eps_equal x margin."""
+    provider: ProviderConfig = field(default_factory=ProviderConfig)
+    """VLM endpoint for teacher=vlm."""
+
+
+@dataclass
 class TrainConfig:
     """The training loop (Algorithm 1's outer loop) and run bookkeeping."""
 

@@ -15,3 +15,23 @@ class RenderError(CorerlError, RuntimeError):
 
 class CheckpointError(CorerlError, RuntimeError):
     """A run folder or checkpoint is missing, incomplete or incompatible."""
+
+
+class ParseError(CorerlError, ValueError):
+    """A model's answer could not be read (it is counted and skipped, never turned into a label)."""
+
+
+class ProviderError(CorerlError, RuntimeError):
+    """An LLM/VLM request failed for good (after retries, or at once for a misuse 4xx)."""
+
+
+class BudgetExceeded(ProviderError):
+    """A request could cross the configured dollar cap; it was not sent."""
+
+
+class CacheMiss(ProviderError):
+    """Replay mode found no cached answer for a request (replay never calls the provider)."""
+
+
+class RewardProgramError(CorerlError, ValueError):
+    """Reward code was rejected (extraction, validation, execution or output checks) or its worker was killed."""

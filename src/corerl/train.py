@@ -104,7 +104,17 @@ class Trainer:
                 frame = self.task.render(cfg.frame_size) if self.buffer.frames is not None else None
                 sim = self.task.sim_state() if self.buffer.sim_states is not None else None
                 rewards = self._transition_rewards(result.rewards)
-                self.buffer.add(obs, action, result.observation, result.terminated, rewards, self.episode, frame, sim)
+                self.buffer.add(
+                    obs,
+                    action,
+                    result.observation,
+                    result.terminated,
+                    rewards,
+                    self.episode,
+                    frame,
+                    sim,
+                    result.progress,
+                )
                 ep_return += result.rewards["env_dense"]
                 ep_success |= result.success
                 ep_progress = result.progress

@@ -67,6 +67,7 @@ class ReplayBuffer:
             None if frame_shape is None else torch.zeros(capacity, *frame_shape, dtype=torch.uint8, device=device)
         )
         self.episode = np.zeros(capacity, dtype=np.int64)
+        self.progress = np.zeros(capacity, dtype=np.float32)  # ground truth, for offline teachers and analyses
         self.sim_states = None if sim_state_dim is None else np.zeros((capacity, sim_state_dim), dtype=np.float64)
         self.episode_states: dict[int, np.ndarray] = {}
         self.pos = 0
@@ -96,6 +97,7 @@ class ReplayBuffer:
         episode: int,
         frame: np.ndarray | None = None,
         sim_state: np.ndarray | None = None,
+        progress: float = 0.0,
     ) -> int:
         """Store one transition; ``rewards`` must name every component. Returns its index."""
         i = self.pos
@@ -119,6 +121,7 @@ class ReplayBuffer:
         if self.sim_states is not None:
             self.sim_states[i] = sim_state
         self.episode[i] = episode
+        self.progress[i] = progress
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         return i
@@ -155,6 +158,7 @@ class ReplayBuffer:
             "rewards": self.rewards[:n].cpu(),
             "not_done": self.not_done[:n].cpu(),
             "episode": self.episode[:n].copy(),
+            "progress": self.progress[:n].copy(),
             "pos": self.pos,
             "size": n,
             "reward_names": self.reward_names,
@@ -177,6 +181,7 @@ class ReplayBuffer:
             if self.frames is not None:
                 self.frames[:n] = state["frames"].to(self.device)
         self.episode[:n] = state["episode"]
+        self.progress[:n] = state["progress"]
         if self.sim_states is not None:
             self.sim_states[:n] = state["sim_states"]
         self.episode_states = dict(state["episode_states"])

@@ -1,0 +1,40 @@
+"""Label quality against ground truth: the paper's Fig. 5 (correct / incorrect / no preference, weight rho)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from scipy.stats import spearmanr
+
+from corerl.feedback.teachers import true_label
+from corerl.types import NO_PREFERENCE, Preference, SegmentPair, frame_positions
+
+
+def label_stats(pairs: Sequence[SegmentPair], labels: Sequence[Preference | None]) -> dict:
+    """Shares of correct, incorrect and no-preference answers, failures, and the score-progress Spearman rho.
+
+    A decision on a pair whose true progress is tied counts as incorrect. rho pools every scored frame
+    (the frames shown to the teacher) against its true progress.
+    """
+    counts = {"correct": 0, "incorrect": 0, "no_preference": 0, "failed": 0}
+    scores, progress = [], []
+    for pair, label in zip(pairs, labels, strict=True):
+        if label is None:
+            counts["failed"] += 1
+            continue
+        if label.y == NO_PREFERENCE:
+            counts["no_preference"] += 1
+        elif label.y == true_label(pair):
+            counts["correct"] += 1
+        else:
+            counts["incorrect"] += 1
+        if label.scores is not None:
+            for segment, s in zip((pair.first, pair.second), label.scores, strict=True):
+                scores.extend(s)
+                progress.extend(segment.progress[frame_positions(len(segment), len(s))])
+    answered = max(1, len(pairs) - counts["failed"])
+    out = {f"{k}_pct": 100.0 * v / answered for k, v in counts.items() if k != "failed"}
+    out["pairs"] = len(pairs)
+    out["failed"] = counts["failed"]
+    out["score_spearman"] = float(spearmanr(scores, progress).statistic) if len(scores) > 2 else float("nan")
+    return out
