@@ -31,7 +31,7 @@ def test_cli_lists_tasks_and_methods(capsys):
     "argv, message",
     [
         (["train", "--task", "nope"], "valid tasks: metaworld/soccer"),
-        (["train", "--method", "nope"], "valid methods: env-dense, env-sparse"),
+        (["train", "--method", "nope"], "valid methods: core, frm, rrm"),
         (["train", "--steps", "abc"], "invalid int value"),
         (["train", "--steps", "-5"], "steps must be > 0"),
         (["train", "--preset", "nope"], "invalid choice"),

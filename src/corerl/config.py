@@ -103,6 +103,9 @@ class TeacherConfig:
     """Simulated VLM: share of incorrect labels on uniformly sampled pairs."""
     score_spearman: float = 0.48
     """Simulated VLM: Spearman rho of its per-frame completion scores with true progress (paper: 0.48)."""
+    score_clip_noise: float = 0.8
+    """Simulated VLM: share of its score noise that is common to the frames of one clip (a VLM misjudges a clip
+    as a whole more than it misorders the clip's own frames)."""
     max_no_preference: float = 0.9
     """Simulated VLM: chance of "no preference" for the closest pairs (falls with how different the clips are)."""
     max_error: float = 0.5
@@ -119,6 +122,64 @@ class TeacherConfig:
     """Scripted teacher: "no preference" when returns differ by less than eps_equal x margin."""
     provider: ProviderConfig = field(default_factory=ProviderConfig)
     """VLM endpoint for teacher=vlm."""
+
+
+@dataclass
+class FormalConfig:
+    """Formal Reward Module (paper section 3.1, reward-learning table)."""
+
+    proposer: str = "offline"
+    """Who writes reward code: offline (stand-in, no API) or llm (the provider below)."""
+    candidates: int = 4
+    """Candidates per search (paper: 4)."""
+    searches: int = 5
+    """Searches in all: the task-completion search before training plus searches-1 preference searches."""
+    update_every: int = 25_000
+    """M: steps between preference-alignment searches."""
+    init_steps: int = 19_000
+    """Env steps of the task-completion (F_c) search before training, split evenly over the candidates."""
+    init_eval_episodes: int = 3
+    """Evaluation episodes that score each candidate of the F_c search."""
+    feedback_episodes: int = 10
+    """Recent training episodes the policy-feedback statistics cover."""
+    clip: float = 0.5
+    """The formal reward is clipped to [-clip, clip] (paper: 0.5)."""
+    cpu_s: float = 20.0
+    """Sandbox CPU seconds per reward-program call."""
+    memory_mb: int = 2048
+    """Sandbox address-space cap per reward-program worker."""
+    provider: ProviderConfig = field(default_factory=ProviderConfig)
+    """LLM endpoint for proposer=llm."""
+
+
+@dataclass
+class ResidualConfig:
+    """Residual Reward Module (paper section 3.2, reward-learning table)."""
+
+    query_every: int = 4_000
+    """N: steps between query sessions (each followed by reward learning and a relabel)."""
+    queries_per_session: int = 20
+    """H: segment pairs per session."""
+    max_feedback: int = 500
+    """Labels in all; querying stops there."""
+    segment: int = 20
+    """Segment length in steps."""
+    members: int = 3
+    """Reward models in the ensemble."""
+    architecture: str = "cnn"
+    """cnn (RL-VLM-F's 4-layer CNN, MetaWorld) or resnet18 (deformable tasks)."""
+    kl_weight: float = 5.0
+    """alpha: weight of the importance-weight KL term (0 = rrm-no-imp)."""
+    lr: float = 3e-4
+    """Adam learning rate."""
+    batch_size: int = 32
+    """Pairs per member per gradient step (8 for the ResNet)."""
+    max_epochs: int = 10
+    """Epochs over the labels per session at most."""
+    early_stop_accuracy: float = 0.97
+    """Stop a session's training once every member reaches this training accuracy (PEBBLE)."""
+    clip: float = 0.5
+    """The residual reward is clipped to [-clip, clip] (paper: 0.5)."""
 
 
 @dataclass
@@ -143,8 +204,9 @@ class TrainConfig:
     """Steps between checkpoints (rounded up to an episode end; one is also written at the end)."""
     buffer_capacity: int = 1_000_000
     """Replay-buffer capacity in transitions (the ring buffer wraps beyond it)."""
-    frame_size: int = 64
-    """Side in pixels of the per-step frames stored for image reward models (used only by methods that need them)."""
+    frame_size: int = 48
+    """Side in pixels of the per-step frames stored for image reward models (used only by methods that need them).
+    48 keeps a 500k-step run's frames at 3.5 GB (RL-VLM-F: 300 px, 54 GB at its 200k cap)."""
     video: bool = True
     """Write an mp4 of the final policy into the run folder."""
     video_size: int = 320
@@ -159,12 +221,38 @@ class TrainConfig:
     """Show a progress bar with steps/s, ETA and the latest success rate."""
     sac: SACConfig = field(default_factory=SACConfig)
     """SAC settings."""
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    """Preference labels (methods that query)."""
+    frm: FormalConfig = field(default_factory=FormalConfig)
+    """Formal Reward Module (methods with a formal reward)."""
+    rrm: ResidualConfig = field(default_factory=ResidualConfig)
+    """Residual Reward Module (methods with a residual reward)."""
 
 
 PRESETS: dict[str, dict[str, Any]] = {
     "metaworld": {},
-    "fold-cloth": {"sac": {"hidden_layers": 3, "hidden_units": 1024, "lr": 5e-4, "batch_size": 1024}},
-    "demo": {"steps": 30_000, "eval_every": 5_000, "eval_episodes": 5, "checkpoint_every": 10_000},
+    "quick": {
+        "steps": 30_000,
+        "eval_every": 5_000,
+        "eval_episodes": 5,
+        "checkpoint_every": 10_000,
+        "frm": {"init_steps": 4_000, "update_every": 7_500, "searches": 5},
+        "rrm": {"query_every": 2_000, "max_feedback": 200},
+    },
+    "cloth": {
+        "steps": 15_000,
+        "random_steps": 250,
+        "sac": {"hidden_layers": 3, "hidden_units": 1024, "lr": 5e-4, "batch_size": 1024},
+        "frm": {"init_steps": 250, "update_every": 2_500},
+        "rrm": {"query_every": 1_000, "queries_per_session": 10, "max_feedback": 150, "segment": 3,
+                "architecture": "resnet18", "batch_size": 8},
+    },
+    "rope-water": {
+        "steps": 100_000,
+        "frm": {"init_steps": 9_000, "update_every": 25_000},
+        "rrm": {"query_every": 5_000, "queries_per_session": 10, "max_feedback": 200, "segment": 3,
+                "architecture": "resnet18", "batch_size": 8},
+    },
     "smoke": {
         "steps": 1_000,
         "random_steps": 200,
@@ -176,10 +264,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         "progress_bar": False,
         "torch_threads": 1,
         "sac": {"hidden_units": 32, "batch_size": 64},
+        "frm": {"init_steps": 400, "update_every": 500, "searches": 3, "candidates": 2, "init_eval_episodes": 1},
+        "rrm": {"query_every": 250, "queries_per_session": 4, "max_feedback": 12, "segment": 10, "max_epochs": 2},
     },
 }
-"""Named settings applied on top of the defaults: ``metaworld`` (paper), ``fold-cloth`` (paper),
-``demo`` (the README quick start), ``smoke`` (tests)."""
+"""Named settings applied on top of the defaults: ``metaworld`` (paper tables), ``cloth`` and ``rope-water`` (paper
+tables for the deformable tasks), ``quick`` (a 2-core laptop budget: the README's main job), ``smoke`` (tests)."""
 
 
 @cache

@@ -13,6 +13,9 @@ COLUMNS = (
     "return",
     "success",
     "progress",
+    "formal_return",
+    "residual_return",
+    "labels",
     "eval_success",
     "eval_return",
     "critic_loss",
@@ -24,7 +27,9 @@ COLUMNS = (
     "wall_s",
 )
 """Columns of ``metrics.csv``: one row per training episode; the ``eval_*`` columns are filled on rows where an
-evaluation ran (``success`` = the training episode solved the task at some step)."""
+evaluation ran (``success`` = the training episode solved the task at some step; ``formal_return`` and
+``residual_return`` = the episode's sums of those reward components as labelled when collected, empty for methods
+without them; ``labels`` = preference labels in the store)."""
 
 
 class RunLog:

@@ -33,10 +33,10 @@ class Trainer:
         resume: Continue from ``run_dir``'s checkpoint.
     """
 
-    def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False) -> None:
+    def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False, method: Method | None = None):
         self.config = config
         self.run_dir = Path(run_dir)
-        self.method: Method = get_method(config.method)
+        self.method: Method = method or get_method(config.method)
         self.spec = task_spec(config.task)
         torch.set_num_threads(config.torch_threads)
         self.device = torch.device(config.device)
@@ -62,19 +62,48 @@ class Trainer:
         self.reward_weights = torch.tensor(
             [self.method.reward_weights.get(name, 0.0) for name in reward_names], device=self.device
         )
+        self.reward_sources: dict = {}  # component -> fn(indices) -> rewards, for new transitions and relabels
+        self.plugins: dict = {}  # reward modules etc.: state_dict/load_state_dict/summary, optional before_training
+        self._render_task = None
+        self.success_history: list[bool] = []
+        self.initialized = False
+        if not resume:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            if (self.run_dir / CHECKPOINT).exists():
+                raise CheckpointError(f"{self.run_dir} already holds a run; use --resume or another --out")
         self.hooks = self.method.build_hooks(self)
         self.step = 0
         self.episode = 0
         self.eval_history: list[tuple[int, float, float]] = []
         self.wall_s = 0.0
+        self.last_eval_progress = 0.0
         if resume:
             self._load_checkpoint()
         else:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            if (self.run_dir / CHECKPOINT).exists():
-                raise CheckpointError(f"{self.run_dir} already holds a run; use --resume or another --out")
             (self.run_dir / "config.json").write_text(to_json(config))
         self.log = RunLog(self.run_dir, config.tensorboard, resume_step=self.step if resume else None)
+
+    @property
+    def render_task(self):
+        """A task instance used only to re-render saved states at full size (VLM queries)."""
+        if self._render_task is None:
+            self._render_task = make_task(self.config.task, self.config.seed + 2 * _EVAL_SEED_OFFSET)
+        return self._render_task
+
+    def relabel(self, name: str) -> None:
+        """Recompute reward component ``name`` over the whole buffer from its registered source."""
+        source = self.reward_sources[name]
+        self.buffer.relabel(name, lambda idx: torch.as_tensor(source(idx.cpu().numpy()), device=self.device))
+
+    def recent_indices(self, episodes: int) -> np.ndarray:
+        """Buffer indices of the last ``episodes`` training episodes."""
+        stored = self.buffer.episode[: self.buffer.size]
+        return np.flatnonzero(stored >= self.episode - episodes)
+
+    def recent_success(self, episodes: int) -> float:
+        """Training success rate over the last ``episodes`` episodes."""
+        recent = self.success_history[-episodes:]
+        return float(np.mean(recent)) if recent else 0.0
 
     # -- the loop ------------------------------------------------------------------------------------------------
     def run(self, until: int | None = None) -> dict:
@@ -88,6 +117,14 @@ class Trainer:
         next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every
         next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         obs = None
+        if not self.initialized:
+            for plugin in list(self.plugins.values()):
+                if hasattr(plugin, "before_training"):
+                    plugin.before_training()
+            self.initialized = True
+        sources = [(self.buffer.reward_index(k), fn) for k, fn in self.reward_sources.items()]
+        columns = {name: self.buffer.reward_index(name) for name in ("formal", "residual")
+                   if name in self.buffer.reward_names}
         try:
             # a stop inside an episode runs on to the episode's end, where checkpoints are taken
             while (self.step < stop or obs is not None) and self.step < cfg.steps:
@@ -96,6 +133,7 @@ class Trainer:
                     if self.buffer.sim_states is not None:
                         self.buffer.add_episode_state(self.episode, self.task.episode_state())
                     ep_return, ep_success, ep_progress = 0.0, False, 0.0
+                    ep_parts = dict.fromkeys(columns, 0.0)
                 if self.step < cfg.random_steps:
                     action = self.rng.uniform(-1.0, 1.0, self.spec.action_dim).astype(np.float32)
                 else:
@@ -115,6 +153,11 @@ class Trainer:
                     sim,
                     result.progress,
                 )
+                index = (self.buffer.pos - 1) % self.buffer.capacity
+                for col, fn in sources:  # formal/residual of the new transition from the current models
+                    self.buffer.rewards[index, col] = float(fn(np.array([index]))[0])
+                for name, col in columns.items():
+                    ep_parts[name] += float(self.buffer.rewards[index, col])
                 ep_return += result.rewards["env_dense"]
                 ep_success |= result.success
                 ep_progress = result.progress
@@ -136,6 +179,7 @@ class Trainer:
                 if result.terminated or result.truncated or self.step >= cfg.steps:
                     obs = None
                     self.episode += 1
+                    self.success_history.append(bool(ep_success))
                     now = time.perf_counter()
                     row = {
                         "step": self.step,
@@ -143,7 +187,10 @@ class Trainer:
                         "return": round(ep_return, 4),
                         "success": int(ep_success),
                         "progress": round(ep_progress, 4),
+                        **{f"{k}_return": round(v, 4) for k, v in ep_parts.items()},
                     }
+                    if "feedback" in self.plugins:
+                        row["labels"] = len(self.plugins["feedback"].store)
                     if updates_since_row:  # the one host sync per episode
                         row.update({k: round(float(v) / updates_since_row, 6) for k, v in metrics.items()})
                     metrics, updates_since_row = {}, 0
@@ -177,7 +224,7 @@ class Trainer:
 
         With ``video_size`` the frames of the first episode (robot visible) are kept in ``self.last_video``.
         """
-        successes, returns, frames = [], [], []
+        successes, returns, frames, progress = [], [], [], []
         for episode in range(episodes):
             obs, done, solved, total = self.eval_task.reset(), False, False, 0.0
             while not done:
@@ -190,7 +237,9 @@ class Trainer:
                 total += result.rewards["env_dense"]
             successes.append(solved)
             returns.append(total)
+            progress.append(result.progress)
         self.last_video = frames
+        self.last_eval_progress = float(np.mean(progress))
         return float(np.mean(successes)), float(np.mean(returns))
 
     # -- end of run ------------------------------------------------------------------------------------------------
@@ -225,6 +274,9 @@ class Trainer:
             "task": self.task.state_dict(),
             "eval_task": self.eval_task.state_dict(),
             "config": asdict(self.config),
+            "plugins": {name: plugin.state_dict() for name, plugin in self.plugins.items()},
+            "initialized": self.initialized,
+            "success_history": self.success_history,
         }
         tmp = path.with_suffix(".tmp")
         torch.save(state, tmp)
@@ -243,6 +295,10 @@ class Trainer:
         self.generator.set_state(state["generator"].cpu() if self.device.type == "cpu" else state["generator"])
         self.task.load_state_dict(state["task"])
         self.eval_task.load_state_dict(state["eval_task"])
+        for name, plugin in self.plugins.items():
+            plugin.load_state_dict(state["plugins"][name])
+        self.initialized = state["initialized"]
+        self.success_history = list(state["success_history"])
 
 
 def steps_to_reach(history: list[tuple[int, float, float]], level: float) -> int | None:
@@ -254,7 +310,7 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
     """The run's ``summary.json`` content."""
     history = trainer.eval_history
     final = history[-1] if history else (trainer.step, math.nan, math.nan)
-    return {
+    summary = {
         "task": trainer.config.task,
         "method": trainer.method.name,
         "paper_row": trainer.method.paper_row,
@@ -267,12 +323,20 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
         "eval_curve": [{"step": s, "success": v, "return": r} for s, v, r in history],
         "wall_hours": round(trainer.wall_s / 3600, 4),
         "steps_per_s": round(trainer.step / max(trainer.wall_s, 1e-9), 1),
-        "labels": 0,
-        "images_sent": 0,
-        "tokens": 0,
-        "cost_usd": 0.0,
         "video": str(video.relative_to(trainer.run_dir)) if video else None,
     }
+    from corerl.modules import write_summary_extra
+
+    extra = write_summary_extra(trainer)
+    summary.update(extra)
+    summary["labels"] = extra.get("labels", 0)
+    summary["images_sent"] = extra.get("images_sent", 0)
+    summary["tokens"] = extra.get("vlm_tokens", 0) + extra.get("llm_tokens", 0)
+    summary["cost_usd"] = round(extra.get("vlm_cost_usd", 0.0) + extra.get("llm_cost_usd", 0.0), 6)
+    summary["offline_stand_ins"] = [
+        name for name, flag in (("teacher", "teacher_offline"), ("proposer", "proposer_offline")) if extra.get(flag)
+    ]
+    return summary
 
 
 def load_run_config(run_dir: Path) -> TrainConfig:

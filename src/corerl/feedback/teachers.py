@@ -150,8 +150,25 @@ class SimulatedVLM:
 
     def _scores(self, progress: np.ndarray, r: float) -> np.ndarray:
         u = np.clip(self._progress.ranks(progress, self.rng), 1e-4, 1 - 1e-4)
-        z = r * ndtri(u) + math.sqrt(1 - r * r) * self.rng.standard_normal(len(u))
+        c = self.config.score_clip_noise
+        noise = math.sqrt(c) * self.rng.standard_normal() + math.sqrt(1 - c) * self.rng.standard_normal(len(u))
+        z = r * ndtri(u) + math.sqrt(1 - r * r) * noise
         return np.round(np.quantile(self._progress.values, ndtr(z)), 2)
+
+    def state_dict(self) -> dict:
+        """Generator and calibration pools (for exact resume)."""
+        return {"rng": self.rng.bit_generator.state, "gaps": self._gaps.values.copy(),
+                "progress": self._progress.values.copy(), "corr_at": self._corr_at}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.rng.bit_generator.state = state["rng"]
+        self._gaps.values, self._progress.values = state["gaps"], state["progress"]
+        self._corr_at = tuple(state["corr_at"])
+
+    def usage(self) -> dict:
+        """Nothing is sent anywhere."""
+        return {"images_sent": 0, "tokens": 0, "cost_usd": 0.0}
 
     def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
         """Answer every pair (the simulated VLM never fails)."""
@@ -213,6 +230,18 @@ class ScriptedTeacher:
         self.config = config
         self.rng = np.random.default_rng(seed)
         self.name = "scripted"
+
+    def state_dict(self) -> dict:
+        """Generator state."""
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.rng.bit_generator.state = state["rng"]
+
+    def usage(self) -> dict:
+        """Nothing is sent anywhere."""
+        return {"images_sent": 0, "tokens": 0, "cost_usd": 0.0}
 
     def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
         """Label every pair, or None where B-Pref's skip rule drops it."""
@@ -277,6 +306,20 @@ class VideoVLMTeacher:
         self.log_path = log_path
         self.failures = {"request": 0, "parse": 0}
         self._checked = not client.config.check_images
+
+    def state_dict(self) -> dict:
+        """Failure counts (answers themselves live in the query cache)."""
+        return {"failures": dict(self.failures)}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.failures = dict(state["failures"])
+
+    def usage(self) -> dict:
+        """Images, tokens and dollars of the client so far."""
+        u = self.client.usage
+        return {"images_sent": u.images_sent, "tokens": u.prompt_tokens + u.completion_tokens,
+                "cost_usd": round(u.cost_usd, 6), "requests": u.requests, "cache_hits": u.cache_hits}
 
     def _clip(self, segment) -> list[np.ndarray]:
         from corerl.types import frame_positions

@@ -2,9 +2,10 @@
 
 from corerl.errors import ConfigError
 from corerl.methods.base import Hook, Method
+from corerl.methods.core import CORE, FRM, RRM, RRM_NO_IMP
 from corerl.methods.env_reward import ENV_DENSE, ENV_SPARSE
 
-_METHODS: dict[str, Method] = {m.name: m for m in (ENV_DENSE, ENV_SPARSE)}
+_METHODS: dict[str, Method] = {m.name: m for m in (CORE, FRM, RRM, RRM_NO_IMP, ENV_DENSE, ENV_SPARSE)}
 
 __all__ = ["Hook", "Method", "get_method", "method_names"]
 

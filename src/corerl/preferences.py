@@ -1,0 +1,126 @@
+"""The preference store D: every label (sigma^0, sigma^1, y, W^0, W^1, source, query id), persisted as it arrives.
+
+sqlite in the run folder; a row is committed before the label is used, so a killed run loses none and a resumed
+run finds them by query id instead of asking again. Incomparable labels (y = 0.5) are stored too: F_p and the
+statistics use them, residual-reward training skips them.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+
+from corerl.types import Preference, Segment, SegmentPair
+
+
+def _pack(segment: Segment) -> bytes:
+    arrays = {
+        "obs": segment.obs,
+        "action": segment.action,
+        "progress": segment.progress,
+        "env_reward": segment.env_reward,
+        "meta": np.array([segment.start, segment.episode]),
+    }
+    for name in ("frames", "sim_states", "episode_state"):
+        value = getattr(segment, name)
+        if value is not None:
+            arrays[name] = value
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _unpack(blob: bytes) -> Segment:
+    with np.load(io.BytesIO(blob), allow_pickle=False) as data:
+        start, episode = (int(v) for v in data["meta"])
+        return Segment(
+            start,
+            episode,
+            data["obs"],
+            data["action"],
+            data["progress"],
+            data["env_reward"],
+            data["frames"] if "frames" in data else None,
+            data["sim_states"] if "sim_states" in data else None,
+            data["episode_state"] if "episode_state" in data else None,
+        )
+
+
+def _weights(blob: bytes | None) -> np.ndarray | None:
+    return None if blob is None else np.frombuffer(blob, dtype=np.float64).copy()
+
+
+class PreferenceStore:
+    """Append-only store of labelled pairs.
+
+    Args:
+        path: sqlite file (created).
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute(
+            "CREATE TABLE IF NOT EXISTS labels (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
+            "y REAL, source TEXT, w0 BLOB, w1 BLOB, scores TEXT, first BLOB, second BLOB, step INTEGER)"
+        )
+        self._cache: list[tuple[SegmentPair, Preference]] | None = None
+
+    def __len__(self) -> int:
+        return self._db.execute("SELECT COUNT(*) FROM labels").fetchone()[0]
+
+    def __contains__(self, query_id: str) -> bool:
+        return self._db.execute("SELECT 1 FROM labels WHERE query_id = ?", (query_id,)).fetchone() is not None
+
+    def add(self, pair: SegmentPair, preference: Preference, step: int = 0) -> None:
+        """Persist one label (committed before this returns)."""
+        w0 = None if preference.w0 is None else np.asarray(preference.w0, np.float64).tobytes()
+        w1 = None if preference.w1 is None else np.asarray(preference.w1, np.float64).tobytes()
+        self._db.execute(
+            "INSERT INTO labels (query_id, y, source, w0, w1, scores, first, second, step) VALUES (?,?,?,?,?,?,?,?,?)",
+            (pair.query_id, preference.y, preference.source, w0, w1, json.dumps(preference.scores),
+             _pack(pair.first), _pack(pair.second), step),
+        )
+        if self._cache is not None:
+            self._cache.append((pair, preference))
+
+    def get(self, query_id: str) -> Preference | None:
+        """The stored label of ``query_id``, if any."""
+        row = self._db.execute(
+            "SELECT y, w0, w1, source, scores FROM labels WHERE query_id = ?", (query_id,)
+        ).fetchone()
+        if row is None:
+            return None
+        scores = json.loads(row[4])
+        return Preference(row[0], _weights(row[1]), _weights(row[2]), row[3],
+                          None if scores is None else (tuple(scores[0]), tuple(scores[1])))
+
+    def items(self) -> list[tuple[SegmentPair, Preference]]:
+        """All labelled pairs in arrival order (loaded once, then kept in memory)."""
+        if self._cache is None:
+            rows = self._db.execute(
+                "SELECT query_id, y, w0, w1, source, scores, first, second FROM labels ORDER BY seq"
+            ).fetchall()
+            self._cache = []
+            for qid, y, w0, w1, source, scores, first, second in rows:
+                scores = json.loads(scores)
+                pref = Preference(y, _weights(w0), _weights(w1), source,
+                                  None if scores is None else (tuple(scores[0]), tuple(scores[1])))
+                self._cache.append((SegmentPair(_unpack(first), _unpack(second), qid), pref))
+        return list(self._cache)
+
+    def counts(self) -> dict[str, int]:
+        """Labels by kind: total, comparable, no_preference."""
+        total = len(self)
+        no_pref = self._db.execute("SELECT COUNT(*) FROM labels WHERE y = 0.5").fetchone()[0]
+        return {"labels": total, "comparable": total - no_pref, "no_preference": no_pref}
+
+    def close(self) -> None:
+        """Close the database."""
+        self._db.close()

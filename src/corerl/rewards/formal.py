@@ -1,0 +1,193 @@
+"""Formal Reward Module search: candidates from a proposer, scored by Reward-Preference Alignment (F_p, eq. 3)
+or by task completion (F_c, eq. 2), the best kept, everything written to the run folder.
+
+F_p(r, D) = E[ y(0) I(R(sigma^0) > R(sigma^1)) + y(1) I(R(sigma^1) > R(sigma^0)) ] with R the per-step sum of the
+candidate's total reward, y(0) = 1 - y and y(1) = y; a tie in R earns nothing on either side, so the (0.5, 0.5)
+label scores 0.5 for any strict ordering and 0 for a tie.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from corerl.errors import RewardProgramError
+from corerl.rewards.program import RewardProgram, SandboxLimits, compile_reward_program
+from corerl.rewards.proposers import PolicyFeedback, RewardProposer
+from corerl.tasks.base import TaskSpec
+from corerl.types import Preference, SegmentPair
+
+
+def targets(spec: TaskSpec, obs: np.ndarray) -> np.ndarray:
+    """``target_pos`` of each row of ``obs`` (zeros where the task has none)."""
+    target = spec.reward_info.target
+    return obs[:, target.slice] if target is not None else np.zeros((len(obs), 3))
+
+
+def segment_returns(program: RewardProgram, spec: TaskSpec, pairs: Sequence[SegmentPair]) -> tuple[np.ndarray, ...]:
+    """Per-step summed total reward of both segments of every pair, evaluated in one batch."""
+    segments = [s for p in pairs for s in (p.first, p.second)]
+    lengths = [len(s) for s in segments]
+    obs = np.concatenate([s.obs for s in segments])
+    act = np.concatenate([s.action for s in segments])
+    total, _ = program(obs, act, targets(spec, obs))
+    sums = np.add.reduceat(total, np.cumsum([0, *lengths[:-1]]))
+    return sums[0::2], sums[1::2]
+
+
+def preference_accuracy(r0: np.ndarray, r1: np.ndarray, y: np.ndarray) -> float:
+    """F_p of eq. 3 from segment returns and labels (0, 1 or 0.5)."""
+    if len(y) == 0:
+        return float("nan")
+    y = np.asarray(y, dtype=np.float64)
+    return float(np.mean((1 - y) * (r0 > r1) + y * (r1 > r0)))
+
+
+@dataclass
+class Candidate:
+    """One proposed reward program and what became of it."""
+
+    id: str
+    iteration: int
+    source: str
+    status: str  # "ok" | "rejected"
+    reason: str = ""
+    fp: float | None = None
+    fc: float | None = None
+    mode: str | None = None
+    chosen: bool = False
+
+
+class FormalRewardSearch:
+    """The FRM loop: propose k candidates, score them, keep the best (the previous best competes too).
+
+    Args:
+        spec: Task whose reward info and description the proposer sees.
+        proposer: Offline or LLM proposer.
+        candidates: k per search (paper: 4).
+        out_dir: Folder receiving ``candidates/<id>.py`` and ``search.jsonl`` (None = keep nothing on disk).
+        limits: Sandbox limits of every program.
+    """
+
+    def __init__(self, spec: TaskSpec, proposer: RewardProposer, candidates: int = 4, out_dir: Path | None = None,
+                 limits: SandboxLimits | None = None) -> None:
+        self.spec = spec
+        self.proposer = proposer
+        self.k = candidates
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.limits = limits or SandboxLimits()
+        self.best: Candidate | None = None
+        self.best_program: RewardProgram | None = None
+        self.history: list[Candidate] = []
+        self.iterations = 0
+
+    def _compile(self, answer: str, iteration: int) -> tuple[Candidate, RewardProgram | None]:
+        try:
+            program = compile_reward_program(answer, self.limits)
+            return Candidate(program.id, iteration, program.source, "ok"), program
+        except RewardProgramError as err:
+            import hashlib
+
+            return Candidate(hashlib.sha256(answer.encode()).hexdigest()[:12], iteration, answer, "rejected",
+                             str(err)), None
+
+    def search(self, score: Callable[[RewardProgram], float], feedback: PolicyFeedback | None = None,
+               score_name: str = "fp") -> Candidate:
+        """One search: propose, compile, score with ``score`` (F_p or F_c), choose, log. Returns the best."""
+        iteration = self.iterations
+        answers = self.proposer.propose(self.spec, self.best.source if self.best else None, feedback, self.k)
+        scored: list[tuple[Candidate, RewardProgram]] = []
+        round_candidates: list[Candidate] = []
+        for answer in answers:
+            candidate, program = self._compile(answer, iteration)
+            if program is not None:
+                try:
+                    setattr(candidate, score_name, float(score(program)))
+                    candidate.mode = program.mode
+                    scored.append((candidate, program))
+                except RewardProgramError as err:
+                    candidate.status, candidate.reason = "rejected", str(err)
+                    program.close()
+            round_candidates.append(candidate)
+        if self.best is not None and self.best_program is not None:  # re-score the incumbent on current data
+            setattr(self.best, score_name, float(score(self.best_program)))
+            scored.append((self.best, self.best_program))
+        if scored:
+            winner, program = max(scored, key=lambda cp: (getattr(cp[0], score_name), cp[0] is self.best))
+            for candidate, other in scored:
+                if other is not program and other is not self.best_program:
+                    other.close()
+            if program is not self.best_program and self.best_program is not None:
+                self.best_program.close()
+            self.best, self.best_program = winner, program
+            winner.chosen = True
+        self.history += round_candidates
+        self._write(iteration, round_candidates)
+        self.iterations += 1
+        if self.best is None:
+            raise RewardProgramError("every candidate of the first search was rejected: " + "; ".join(
+                c.reason for c in round_candidates))
+        return self.best
+
+    def failures(self, iteration: int | None = None) -> list[str]:
+        """Rejection reasons of an iteration's candidates (default: the last one), for the next prompt."""
+        it = self.iterations - 1 if iteration is None else iteration
+        return [f"candidate {c.id}: {c.reason}" for c in self.history if c.iteration == it and c.status != "ok"]
+
+    def _write(self, iteration: int, candidates: list[Candidate]) -> None:
+        if self.out_dir is None:
+            return
+        folder = self.out_dir / "candidates"
+        folder.mkdir(parents=True, exist_ok=True)
+        with (self.out_dir / "search.jsonl").open("a") as f:
+            for c in candidates:
+                (folder / f"{c.id}.py").write_text(c.source)
+                f.write(json.dumps({**asdict(c), "source": None, "file": f"candidates/{c.id}.py"}) + "\n")
+            f.write(json.dumps({"iteration": iteration, "best": self.best.id if self.best else None,
+                                "best_fp": self.best.fp if self.best else None,
+                                "best_fc": self.best.fc if self.best else None}) + "\n")
+        if self.best is not None:
+            (self.out_dir / "best.py").write_text(self.best.source)
+
+    def state_dict(self) -> dict:
+        """Best program source, iteration count and history (the proposer's own state included if it has one)."""
+        return {
+            "best": None if self.best is None else asdict(self.best),
+            "iterations": self.iterations,
+            "history": [asdict(c) for c in self.history],
+            "proposer": getattr(self.proposer, "state_dict", lambda: None)(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` (the best program is recompiled in a fresh sandbox)."""
+        self.iterations = state["iterations"]
+        self.history = [Candidate(**c) for c in state["history"]]
+        self.best = None if state["best"] is None else Candidate(**state["best"])
+        self.best_program = None if self.best is None else compile_reward_program(self.best.source, self.limits)
+        if state.get("proposer") is not None and hasattr(self.proposer, "load_state_dict"):
+            self.proposer.load_state_dict(state["proposer"])
+
+
+def fp_scorer(spec: TaskSpec, items: Sequence[tuple[SegmentPair, Preference]]) -> Callable[[RewardProgram], float]:
+    """Score = F_p of a program on the labelled pairs ``items``."""
+    pairs = [p for p, _ in items]
+    y = np.array([pref.y for _, pref in items])
+
+    def score(program: RewardProgram) -> float:
+        r0, r1 = segment_returns(program, spec, pairs)
+        return preference_accuracy(r0, r1, y)
+
+    return score
+
+
+def policy_feedback(program: RewardProgram, spec: TaskSpec, obs: np.ndarray, act: np.ndarray, task_score: float,
+                    window: int, failures: list[str] | None = None) -> PolicyFeedback:
+    """Per-component (max, mean, min) of ``program`` on recent transitions, plus the task score."""
+    total, components = program(obs, act, targets(spec, obs))
+    parts = components or {"total": total}
+    stats = {k: (float(v.max()), float(v.mean()), float(v.min())) for k, v in parts.items()}
+    return PolicyFeedback(window, stats, task_score, list(failures or []))

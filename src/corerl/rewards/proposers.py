@@ -1,0 +1,237 @@
+"""Reward proposers: who writes candidate formal-reward code. An LLM (the paper) or the offline stand-in.
+
+Both return source text only; it goes through the same extraction, validation and sandbox either way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Protocol
+
+import numpy as np
+
+from corerl.tasks.base import TaskSpec
+
+PROPOSERS = ("offline", "llm")
+
+
+@dataclass
+class PolicyFeedback:
+    """What the last policy did under the current best reward: per-component (max, mean, min) and task score.
+
+    Attributes:
+        window: Episodes the statistics cover.
+        components: ``name -> (max, mean, min)`` of each component per step.
+        task_score: Success rate (or mean return) over the window.
+        failures: Reasons why candidates of the previous iteration were rejected.
+    """
+
+    window: int = 0
+    components: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    task_score: float = 0.0
+    failures: list[str] = field(default_factory=list)
+
+    def text(self) -> str:
+        """The statistics part of the paper's policy-feedback prompt."""
+        lines = [f"{name}: max {mx:.4f}, mean {mean:.4f}, min {mn:.4f}" for name, (mx, mean, mn) in
+                 self.components.items()]
+        lines.append(f"task_score: {self.task_score:.4f}")
+        return "\n".join(lines)
+
+
+class RewardProposer(Protocol):
+    """Writes ``k`` candidate reward programs (source text) from the task and the previous best."""
+
+    name: str
+
+    def propose(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None, k: int) -> list[str]: ...
+
+
+# -- offline ---------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Component:
+    """``weight * exp(-|a - b| / temperature)`` (distance), or ``-weight * mean(action^2)`` (effort)."""
+
+    kind: str  # "distance" | "effort"
+    a: str = ""
+    b: str = ""
+    weight: float = 0.0
+    temperature: float = 0.1
+
+    @property
+    def name(self) -> str:
+        return "action_effort" if self.kind == "effort" else f"{self.a}_to_{self.b}"
+
+
+def _render(components: list[_Component], task: TaskSpec) -> str:
+    info = task.reward_info
+    lines = ["import numpy as np", "", "", "def reward_function(observation, action, target_pos):"]
+    used = sorted({c.a for c in components if c.kind == "distance"} | {c.b for c in components if c.kind == "distance"})
+    for name in used:
+        if name == "target_pos":
+            continue
+        part = info.slice_of(name)
+        lines.append(f"    {name} = observation[{part.start}:{part.stop}]")
+    total = []
+    for c in components:
+        var = c.name
+        if c.kind == "effort":
+            lines.append(f"    {var}_weight = {c.weight:.4f}")
+            lines.append(f"    {var} = -{var}_weight * np.mean(np.square(action))")
+        else:
+            lines.append(f"    {var}_temperature = {c.temperature:.4f}")
+            lines.append(f"    {var}_weight = {c.weight:.4f}")
+            lines.append(
+                f"    {var} = {var}_weight * np.exp(-np.linalg.norm({c.a} - {c.b}) / {var}_temperature)"
+            )
+        total.append(var)
+    lines.append(f"    total = {' + '.join(total)}")
+    lines.append("    return total, {" + ", ".join(f'"{v}": {v}' for v in total) + "}")
+    return "\n".join(lines) + "\n"
+
+
+class OfflineProposer:
+    """Offline stand-in for the LLM: writes and mutates distance-based programs from the task's reward info.
+
+    Initial candidates combine distance components between the hand, the objects and ``target_pos``
+    (``weight * exp(-distance / temperature)``, each with its named temperature and weight) and an optional
+    action-effort term. Later candidates mutate the best one using the policy feedback: a flat component gets a
+    new temperature or is dropped, a dominating one is scaled down, a missing one is added, weights and
+    temperatures are jittered. Deterministic per seed.
+    """
+
+    name = "offline"
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self._specs: dict[str, list[_Component]] = {}
+
+    def _pairs(self, task: TaskSpec) -> list[tuple[str, str]]:
+        names = [p.name for p in task.reward_info.observation if p.name.endswith("_pos") and p.name != "target_pos"]
+        points = [*names, "target_pos"] if task.reward_info.target is not None else names
+        return [(a, b) for i, a in enumerate(points) for b in points[i + 1 :]]
+
+    def _normalise(self, components: list[_Component]) -> list[_Component]:
+        positive = sum(c.weight for c in components if c.kind == "distance")
+        scale = 1.0 / positive if positive > 1.0 else 1.0
+        out = []
+        for c in components:
+            weight = c.weight * scale if c.kind == "distance" else min(c.weight, 0.2)
+            out.append(_Component(c.kind, c.a, c.b, round(weight, 4), round(c.temperature, 4)))
+        return out
+
+    def _random(self, task: TaskSpec) -> list[_Component]:
+        pairs = self._pairs(task)
+        count = int(self.rng.integers(1, min(3, len(pairs)) + 1))
+        chosen = [pairs[i] for i in self.rng.choice(len(pairs), size=count, replace=False)]
+        raw = self.rng.dirichlet(np.ones(count))
+        components = [
+            _Component("distance", a, b, float(w), float(math.exp(self.rng.uniform(math.log(0.02), math.log(0.5)))))
+            for (a, b), w in zip(chosen, raw, strict=True)
+        ]
+        if self.rng.uniform() < 0.3:
+            components.append(_Component("effort", weight=float(self.rng.uniform(0.01, 0.1))))
+        return self._normalise(components)
+
+    def _mutate(self, task: TaskSpec, base: list[_Component], feedback: PolicyFeedback | None) -> list[_Component]:
+        components = list(base)
+        stats = feedback.components if feedback else {}
+        spans = {c.name: (stats[c.name][0] - stats[c.name][2]) if c.name in stats else None for c in components}
+        means = {c.name: abs(stats[c.name][1]) if c.name in stats else 0.0 for c in components}
+        flat = [c for c in components if spans[c.name] is not None and spans[c.name] < 0.05 * max(c.weight, 1e-6)]
+        total_mean = sum(means.values()) or 1.0
+        dominant = [c for c in components if means[c.name] > 0.7 * total_mean and len(components) > 1]
+        move = self.rng.choice(["flat", "dominant", "add", "jitter"])
+        if move == "flat" and flat:
+            c = flat[int(self.rng.integers(len(flat)))]
+            components.remove(c)
+            if self.rng.uniform() < 0.7:  # retune instead of dropping: a wider temperature un-flattens exp(-d/T)
+                components.append(_Component(c.kind, c.a, c.b, c.weight, c.temperature * float(self.rng.choice([2, 4]))))
+        elif move == "dominant" and dominant:
+            c = dominant[0]
+            components[components.index(c)] = _Component(c.kind, c.a, c.b, c.weight * 0.5, c.temperature)
+        elif move == "add":
+            present = {(c.a, c.b) for c in components}
+            missing = [p for p in self._pairs(task) if p not in present]
+            if missing:
+                a, b = missing[int(self.rng.integers(len(missing)))]
+                temp = float(math.exp(self.rng.uniform(math.log(0.02), math.log(0.5))))
+                components.append(_Component("distance", a, b, float(self.rng.uniform(0.1, 0.5)), temp))
+        # always jitter weights and temperatures a little so that no two candidates are identical
+        components = [
+            _Component(c.kind, c.a, c.b, c.weight * float(math.exp(self.rng.normal(0, 0.3))),
+                       c.temperature * float(math.exp(self.rng.normal(0, 0.3))))
+            for c in components
+        ] or self._random(task)
+        return self._normalise(components)
+
+    def state_dict(self) -> dict:
+        """Generator state and the component lists behind the sources written so far."""
+        from dataclasses import asdict
+
+        return {"rng": self.rng.bit_generator.state,
+                "specs": {src: [asdict(c) for c in comps] for src, comps in self._specs.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.rng.bit_generator.state = state["rng"]
+        self._specs = {src: [_Component(**c) for c in comps] for src, comps in state["specs"].items()}
+
+    def propose(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None, k: int) -> list[str]:
+        """``k`` sources: fresh random programs without a known best, else mutations of it (one fresh one)."""
+        base = self._specs.get(best) if best is not None else None
+        out = []
+        for i in range(k):
+            components = self._random(task) if base is None or i == k - 1 else self._mutate(task, base, feedback)
+            source = _render(components, task)
+            self._specs[source] = components
+            out.append(source)
+        return out
+
+
+# -- LLM -----------------------------------------------------------------------------------------------------------
+def _prompt(name: str) -> str:
+    return resources.files("corerl.feedback").joinpath("prompts", name).read_text()
+
+
+class LLMProposer:
+    """The paper's FRM prompts through :class:`~corerl.feedback.client.ChatClient` (cache, cost, budget apply).
+
+    Asks for ``k`` choices in one request (``n=k``); if the server returns fewer, the rest come from single
+    requests. Rejected candidates' reasons go back into the next prompt through :class:`PolicyFeedback`.
+    """
+
+    name = "llm"
+
+    def __init__(self, client) -> None:
+        self.client = client
+
+    def messages(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None) -> list[dict]:
+        """System, user and (after the first iteration) policy-feedback messages."""
+        user = _prompt("frm_user.txt").format(reward_info=task.reward_info.prompt(), task_description=task.description)
+        messages = [{"role": "system", "content": _prompt("frm_system.txt")}, {"role": "user", "content": user}]
+        if best is not None:
+            failures = ""
+            if feedback and feedback.failures:
+                failures = "\nThese candidates of the last round were rejected:\n" + "\n".join(
+                    f"- {f}" for f in feedback.failures
+                ) + "\n"
+            messages.append({"role": "user", "content": _prompt("frm_feedback.txt").format(
+                best_source=best.strip(), window=feedback.window if feedback else 0,
+                statistics=feedback.text() if feedback else "(no statistics yet)", failures=failures)})
+        return messages
+
+    def propose(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None, k: int) -> list[str]:
+        """``k`` raw answers (code is extracted and validated by the caller)."""
+        from corerl.feedback.client import Request
+
+        messages = self.messages(task, best, feedback)
+        texts = list(self.client.complete(Request(messages, n=k)).texts)
+        missing = k - len(texts)
+        if missing > 0:
+            params = {"temperature": max(0.7, self.client.config.temperature)}
+            more = self.client.complete_many([Request(messages, params={**params, "seed": i}) for i in range(missing)])
+            texts += [r.texts[0] for r in more if not isinstance(r, Exception)]
+        return texts[:k]

@@ -1,0 +1,229 @@
+"""Residual Reward Module: an ensemble of image reward models learned from preferences (paper eqs. 4-5).
+
+Loss per member: Bradley-Terry cross-entropy on summed segment rewards (PEBBLE; label 1 = sigma^1 preferred)
+plus alpha * [KL(W^0 || softmax(R^0)) + KL(W^1 || softmax(R^1))] with R^i the member's per-frame rewards over
+the segment and W^i the teacher's importance weights. No-preference labels are skipped; pairs without weights
+(e.g. from the scripted teacher) contribute only the cross-entropy.
+
+The MetaWorld model is RL-VLM-F's 4-layer CNN. All frames of a batch (both segments of every pair) go through each
+member in one call, and every member sees its own minibatch order.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from corerl.types import Preference, SegmentPair
+
+
+class EnsembleCNN(nn.Module):
+    """E copies of RL-VLM-F's CNN (conv 3-16 k5 s3, 16-32 k3 s2, 32-64 k3 s2, 64-128 k3 s2, ReLU, linear, tanh).
+
+    ``forward(frames[E, N, H, W, 3] uint8) -> rewards[E, N]``; member e scores its own N frames. The members run
+    one after another in channels-last layout: on the CPU this measured 1.9x faster than one grouped convolution
+    over all members (``corerl bench`` notes in the README).
+    """
+
+    def __init__(self, members: int, frame_size: int) -> None:
+        super().__init__()
+        self.members = members
+        side = frame_size
+        for k, s in ((5, 3), (3, 2), (3, 2), (3, 2)):
+            side = (side - k) // s + 1
+        if side < 1:
+            raise ValueError(f"frame_size {frame_size} is too small for the CNN")
+        self.features = 128 * side * side
+        self.nets = nn.ModuleList()
+        for _ in range(members):
+            net = nn.Sequential(
+                nn.Conv2d(3, 16, 5, stride=3), nn.ReLU(), nn.Conv2d(16, 32, 3, stride=2), nn.ReLU(),
+                nn.Conv2d(32, 64, 3, stride=2), nn.ReLU(), nn.Conv2d(64, 128, 3, stride=2), nn.ReLU(),
+                nn.Flatten(), nn.Linear(self.features, 1),
+            )  # fmt: skip
+            for layer in net:  # RL-VLM-F: uniform +-1/sqrt(fan_in), zero bias; last layer +-1e-3
+                if isinstance(layer, nn.Conv2d):
+                    bound = 1 / math.sqrt(layer.weight[0].numel())
+                    nn.init.uniform_(layer.weight, -bound, bound)
+                    nn.init.zeros_(layer.bias)
+            nn.init.uniform_(net[-1].weight, -1e-3, 1e-3)
+            nn.init.zeros_(net[-1].bias)
+            self.nets.append(net.to(memory_format=torch.channels_last))
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        x = frames.permute(0, 1, 4, 2, 3).float().div_(255.0)  # [E, N, 3, H, W], a channels-last view
+        return torch.stack([torch.tanh(net(x[i]).squeeze(-1)) for i, net in enumerate(self.nets)])
+
+
+class _Block(nn.Module):
+    def __init__(self, cin: int, cout: int, stride: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x):
+        out = F.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return F.relu(out + (x if self.down is None else self.down(x)))
+
+
+class ResNet18(nn.Module):
+    """torchvision's ResNet-18 layout (untrained, 1 output) with tanh, written out (torchvision is not a dependency)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stem = nn.Sequential(nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU(),
+                                  nn.MaxPool2d(3, 2, 1))
+        layers, cin = [], 64
+        for cout, stride in ((64, 1), (128, 2), (256, 2), (512, 2)):
+            layers += [_Block(cin, cout, stride), _Block(cout, cout, 1)]
+            cin = cout
+        self.layers = nn.Sequential(*layers)
+        self.fc = nn.Linear(512, 1)
+
+    def forward(self, x):
+        x = self.layers(self.stem(x))
+        return torch.tanh(self.fc(torch.flatten(F.adaptive_avg_pool2d(x, 1), 1))).squeeze(-1)
+
+
+class EnsembleResNet(nn.Module):
+    """E ResNet-18 members (deformable tasks); ``forward(frames[E, N, H, W, 3]) -> [E, N]``."""
+
+    def __init__(self, members: int, frame_size: int) -> None:
+        super().__init__()
+        self.members = members
+        self.nets = nn.ModuleList([ResNet18() for _ in range(members)])
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        x = frames.permute(0, 1, 4, 2, 3).float().div(255.0)
+        return torch.stack([net(x[i]) for i, net in enumerate(self.nets)])
+
+
+def preference_loss(
+    rewards: torch.Tensor, y: torch.Tensor, w: torch.Tensor, has_w: torch.Tensor, kl_weight: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """CE + alpha * KL for a batch.
+
+    Args:
+        rewards: ``[E, B, 2, L]`` per-frame rewards of both segments.
+        y: ``[E, B]`` labels in {0, 1}.
+        w: ``[E, B, 2, L]`` importance weights (rows sum to 1; ignored where ``has_w`` is False).
+        has_w: ``[E, B]`` whether the pair has weights.
+        kl_weight: alpha.
+
+    Returns:
+        (total loss summed over members, CE per member [E], accuracy per member [E]).
+    """
+    returns = rewards.sum(-1)  # [E, B, 2]
+    ce = F.cross_entropy(returns.flatten(0, 1), y.flatten().long(), reduction="none").view_as(y)
+    log_q = F.log_softmax(rewards, dim=-1)
+    kl = (torch.xlogy(w, w) - w * log_q).sum(-1).sum(-1)  # [E, B], KL(W || softmax R) of both sides
+    kl = kl * has_w
+    loss = (ce + kl_weight * kl).mean(-1)
+    accuracy = ((returns[..., 1] > returns[..., 0]).float() == y).float().mean(-1)
+    return loss.sum(), ce.mean(-1), accuracy
+
+
+class ResidualRewardModel:
+    """The residual reward r_psi: an ensemble trained on a preference store, evaluated on frames.
+
+    Args:
+        members: Ensemble size (paper: 3).
+        frame_size: Side of the frames the model consumes.
+        architecture: ``cnn`` (MetaWorld) or ``resnet18`` (deformable tasks).
+        kl_weight: alpha of eq. 5 (0 = the ``rrm-no-imp`` ablation).
+        lr: Adam learning rate.
+        batch_size: Pairs per member per step.
+        max_epochs: Epochs per update at most.
+        early_stop_accuracy: Stop an update once every member's epoch accuracy reaches this (PEBBLE: 0.97).
+        device: torch device.
+        seed: Seeds initialisation and minibatch orders.
+    """
+
+    def __init__(self, members: int = 3, frame_size: int = 64, architecture: str = "cnn", kl_weight: float = 5.0,
+                 lr: float = 3e-4, batch_size: int = 32, max_epochs: int = 50, early_stop_accuracy: float = 0.97,
+                 device: str | torch.device = "cpu", seed: int = 0) -> None:
+        torch.manual_seed(seed)
+        self.device = torch.device(device)
+        cls = {"cnn": EnsembleCNN, "resnet18": EnsembleResNet}[architecture]
+        self.net = cls(members, frame_size).to(self.device)
+        self.members = members
+        self.kl_weight = kl_weight
+        self.batch_size = batch_size
+        self.max_epochs = max_epochs
+        self.early_stop_accuracy = early_stop_accuracy
+        self.optim = torch.optim.Adam(self.net.parameters(), lr=lr)
+        self.rng = np.random.default_rng(seed)
+        self.updates = 0
+
+    @torch.no_grad()
+    def reward(self, frames: np.ndarray | torch.Tensor, chunk: int = 4096) -> torch.Tensor:
+        """Ensemble-mean reward of frames ``[N, H, W, 3]`` uint8, in chunks; returns ``[N]`` on the device."""
+        frames = torch.as_tensor(frames, device=self.device)
+        out = []
+        self.net.eval()
+        for start in range(0, len(frames), chunk):
+            part = frames[start : start + chunk]
+            out.append(self.net(part.unsqueeze(0).expand(self.members, *part.shape)).mean(0))
+        self.net.train()
+        return torch.cat(out) if out else torch.zeros(0, device=self.device)
+
+    def train(self, items: Sequence[tuple[SegmentPair, Preference]]) -> dict[str, float]:
+        """Train on the comparable labels of ``items``; returns the last epoch's mean CE and accuracy."""
+        usable = [(p, pref) for p, pref in items if pref.comparable and p.first.frames is not None]
+        if not usable:
+            return {"pairs": 0}
+        frames = torch.as_tensor(np.stack([np.stack([p.first.frames, p.second.frames]) for p, _ in usable]),
+                                 device=self.device)  # [P, 2, L, H, W, 3]
+        length = frames.shape[2]
+        y = torch.tensor([pref.y for _, pref in usable], device=self.device)
+        w = torch.zeros(len(usable), 2, length, device=self.device)
+        has_w = torch.zeros(len(usable), device=self.device)
+        for i, (_, pref) in enumerate(usable):
+            if pref.w0 is not None and pref.w1 is not None:
+                w[i, 0], w[i, 1] = torch.as_tensor(pref.w0), torch.as_tensor(pref.w1)
+                has_w[i] = 1.0
+        count, e, b = len(usable), self.members, min(self.batch_size, len(usable))
+        stats = {}
+        for _ in range(self.max_epochs):
+            orders = torch.as_tensor(np.stack([self.rng.permutation(count) for _ in range(e)]), device=self.device)
+            ce_sum, acc_sum, steps = torch.zeros(e), torch.zeros(e), 0
+            for start in range(0, count, b):
+                idx = orders[:, start : start + b]  # [E, b] every member its own pairs
+                batch = frames[idx]  # [E, b, 2, L, H, W, 3]
+                eb = batch.shape[1]
+                rewards = self.net(batch.reshape(e, eb * 2 * length, *batch.shape[-3:])).view(e, eb, 2, length)
+                loss, ce, acc = preference_loss(rewards, y[idx], w[idx], has_w[idx], self.kl_weight)
+                self.optim.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optim.step()
+                ce_sum += ce.detach().cpu() * eb
+                acc_sum += acc.detach().cpu() * eb
+                steps += eb
+            stats = {"pairs": count, "ce": float(ce_sum.mean() / steps), "accuracy": float(acc_sum.mean() / steps)}
+            if float((acc_sum / steps).min()) >= self.early_stop_accuracy:
+                break
+        self.updates += 1
+        return stats
+
+    def state_dict(self) -> dict:
+        """Weights, optimiser and generator state."""
+        return {"net": self.net.state_dict(), "optim": self.optim.state_dict(), "rng": self.rng.bit_generator.state,
+                "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.net.load_state_dict(state["net"])
+        self.optim.load_state_dict(state["optim"])
+        self.rng.bit_generator.state = state["rng"]
+        self.updates = state["updates"]

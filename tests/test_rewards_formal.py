@@ -1,0 +1,111 @@
+"""FRM: F_p by hand, the search keeps the best by id and logs every candidate, offline proposer output."""
+
+import json
+
+import numpy as np
+import pytest
+
+from corerl.rewards.formal import FormalRewardSearch, fp_scorer, preference_accuracy
+from corerl.rewards.program import compile_reward_program
+from corerl.rewards.proposers import LLMProposer, OfflineProposer, PolicyFeedback
+from corerl.tasks import task_spec
+from corerl.types import Preference, Segment, SegmentPair
+
+
+def test_fp_by_hand():
+    r0 = np.array([1.0, 2.0, 3.0, 1.0, 5.0])
+    r1 = np.array([2.0, 1.0, 3.0, 4.0, 1.0])
+    y = np.array([1.0, 1.0, 1.0, 0.5, 0.0])
+    # pair 0: r1 > r0, y=1 -> 1 ; pair 1: r0 > r1, y=1 -> 0 ; pair 2: tie -> 0 ; pair 3: y=.5 -> .5 ; pair 4: -> 1
+    assert preference_accuracy(r0, r1, y) == pytest.approx((1 + 0 + 0 + 0.5 + 1) / 5)
+
+
+def seg(obs_value: float, length: int = 4) -> Segment:
+    obs = np.zeros((length, 39), np.float32)
+    obs[:, 4] = obs_value  # object x
+    return Segment(0, 0, obs, np.zeros((length, 4), np.float32), np.zeros(length), np.zeros(length))
+
+
+def test_fp_scorer_sums_steps_per_segment():
+    spec = task_spec("metaworld/sweep-into")
+    program = compile_reward_program(
+        "def reward_function(observation, action, target_pos):\n"
+        "    x = observation[4] * 0.1\n    return x, {'x': x}\n"
+    )
+    items = [
+        (SegmentPair(seg(1.0), seg(2.0), "a"), Preference(1.0, None, None, "t")),
+        (SegmentPair(seg(3.0), seg(2.0), "b"), Preference(1.0, None, None, "t")),
+        (SegmentPair(seg(3.0), seg(2.0), "c"), Preference(0.5, None, None, "t")),
+    ]
+    assert fp_scorer(spec, items)(program) == pytest.approx((1 + 0 + 0.5) / 3)
+
+
+def test_offline_proposer_is_deterministic_and_valid():
+    spec = task_spec("metaworld/hammer")
+    a = OfflineProposer(seed=3).propose(spec, None, None, 4)
+    b = OfflineProposer(seed=3).propose(spec, None, None, 4)
+    assert a == b and len(set(a)) == 4
+    for source in a:
+        program = compile_reward_program(source)
+        obs = np.random.default_rng(0).normal(0, 0.2, (50, 39))
+        total, components = program(obs, np.zeros((50, 4)), obs[:, 36:39])
+        assert np.all(np.abs(total) <= 1) and components
+        program.close()
+
+
+class FixedProposer:
+    name = "fixed"
+
+    def __init__(self, rounds):
+        self.rounds = list(rounds)
+        self.seen = []
+
+    def propose(self, task, best, feedback, k):
+        self.seen.append((best, feedback))
+        return self.rounds.pop(0)
+
+
+def const(value: float) -> str:
+    return f"```python\ndef reward_function(observation, action, target_pos):\n    return {value}, {{}}\n```"
+
+
+def test_search_keeps_best_by_id_logs_candidates_and_feeds_back_failures(tmp_path):
+    spec = task_spec("metaworld/sweep-into")
+    proposer = FixedProposer([[const(0.1), const(0.3), "no code here"], [const(0.2), const(0.0).replace("def ", "import os\ndef ")]])
+    search = FormalRewardSearch(spec, proposer, 3, tmp_path)
+    scores = {"0.1": 0.2, "0.3": 0.9, "0.2": 0.5}
+
+    def score(program):
+        return scores[program.source.split("return ")[1].split(",")[0]]
+
+    best = search.search(score)
+    assert best.fp == 0.9 and "0.3" in best.source
+    failures = search.failures()
+    assert len(failures) == 1 and "no python code block" in failures[0]
+    best2 = search.search(score, PolicyFeedback(failures=failures))
+    assert best2.id == best.id  # the incumbent (0.9) beats the new 0.5
+    assert proposer.seen[1][0] == best.source
+    lines = [json.loads(x) for x in (tmp_path / "search.jsonl").read_text().splitlines()]
+    candidates = [x for x in lines if "status" in x]
+    assert len(candidates) == 5 and sum(x["status"] == "rejected" for x in candidates) == 2
+    assert all((tmp_path / x["file"]).exists() for x in candidates)
+    assert (tmp_path / "best.py").read_text() == best.source
+    state = search.state_dict()
+    again = FormalRewardSearch(spec, proposer, 3)
+    again.load_state_dict(state)
+    assert again.best.id == best.id and again.best_program(np.zeros((2, 39)), np.zeros((2, 4)),
+                                                            np.zeros((2, 3)))[0] == pytest.approx([0.3, 0.3])
+
+
+def test_llm_prompt_carries_reward_info_feedback_and_failures():
+    spec = task_spec("metaworld/drawer-open")
+    proposer = LLMProposer(client=None)
+    first = proposer.messages(spec, None, None)
+    assert [m["role"] for m in first] == ["system", "user"]
+    assert "reward_function(observation, action, target_pos)" in first[0]["content"]
+    assert "hand_pos = observation[0:3]" in first[1]["content"] and spec.description in first[1]["content"]
+    feedback = PolicyFeedback(10, {"reach": (0.5, 0.2, 0.0)}, 0.1, ["candidate abc: syntax error line 2"])
+    later = proposer.messages(spec, "def reward_function(observation, action, target_pos):\n    return 0, {}", feedback)
+    text = later[2]["content"]
+    assert "reach: max 0.5000, mean 0.2000, min 0.0000" in text and "task_score: 0.1000" in text
+    assert "candidate abc: syntax error line 2" in text
