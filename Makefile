@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/corerl train --preset demo --task metaworld/drawer-open --method env-dense
+	$(VENV)/bin/corerl train --preset quick --task metaworld/drawer-open --method core
 
 test: $(STAMP)
 	$(PY) -m pytest -m "not slow" -q

@@ -29,8 +29,7 @@ def seg(obs_value: float, length: int = 4) -> Segment:
 def test_fp_scorer_sums_steps_per_segment():
     spec = task_spec("metaworld/sweep-into")
     program = compile_reward_program(
-        "def reward_function(observation, action, target_pos):\n"
-        "    x = observation[4] * 0.1\n    return x, {'x': x}\n"
+        "def reward_function(observation, action, target_pos):\n    x = observation[4] * 0.1\n    return x, {'x': x}\n"
     )
     items = [
         (SegmentPair(seg(1.0), seg(2.0), "a"), Preference(1.0, None, None, "t")),
@@ -71,7 +70,9 @@ def const(value: float) -> str:
 
 def test_search_keeps_best_by_id_logs_candidates_and_feeds_back_failures(tmp_path):
     spec = task_spec("metaworld/sweep-into")
-    proposer = FixedProposer([[const(0.1), const(0.3), "no code here"], [const(0.2), const(0.0).replace("def ", "import os\ndef ")]])
+    proposer = FixedProposer(
+        [[const(0.1), const(0.3), "no code here"], [const(0.2), const(0.0).replace("def ", "import os\ndef ")]]
+    )
     search = FormalRewardSearch(spec, proposer, 3, tmp_path)
     scores = {"0.1": 0.2, "0.3": 0.9, "0.2": 0.5}
 
@@ -93,8 +94,9 @@ def test_search_keeps_best_by_id_logs_candidates_and_feeds_back_failures(tmp_pat
     state = search.state_dict()
     again = FormalRewardSearch(spec, proposer, 3)
     again.load_state_dict(state)
-    assert again.best.id == best.id and again.best_program(np.zeros((2, 39)), np.zeros((2, 4)),
-                                                            np.zeros((2, 3)))[0] == pytest.approx([0.3, 0.3])
+    assert again.best.id == best.id and again.best_program(np.zeros((2, 39)), np.zeros((2, 4)), np.zeros((2, 3)))[
+        0
+    ] == pytest.approx([0.3, 0.3])
 
 
 def test_llm_prompt_carries_reward_info_feedback_and_failures():

@@ -9,8 +9,17 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from corerl.config import PRESETS, TeacherConfig, TrainConfig, apply_overrides, field_docs, preset
-from corerl.errors import CorerlError
+from corerl.config import (
+    PRESETS,
+    FormalConfig,
+    ResidualConfig,
+    TeacherConfig,
+    TrainConfig,
+    apply_overrides,
+    field_docs,
+    preset,
+)
+from corerl.errors import ConfigError, CorerlError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -91,6 +100,22 @@ def _build_parser() -> argparse.ArgumentParser:
         help="continue the run in RUN_DIR from its last checkpoint (other flags are ignored)",
     )
     _add_config_flags(train, TrainConfig)
+    short = train.add_argument_group("shortcuts")
+    short.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
+    short.add_argument("--proposer", dest="frm.proposer", default=None, help="= --frm.proposer")
+    short.add_argument(
+        "--frm-iterations",
+        type=int,
+        default=None,
+        metavar="I",
+        help="preference refinements of the formal reward (FRM^I): sets --frm.searches I+1",
+    )
+    short.add_argument(
+        "--vlm-provider", dest="teacher.provider.provider", default=None, help="= --teacher.provider.provider"
+    )
+    short.add_argument("--vlm-model", dest="teacher.provider.model", default=None, help="= --teacher.provider.model")
+    short.add_argument("--llm-provider", dest="frm.provider.provider", default=None, help="= --frm.provider.provider")
+    short.add_argument("--llm-model", dest="frm.provider.model", default=None, help="= --frm.provider.model")
     evaluate = sub.add_parser("eval", help="evaluate a run's final policy and write a video")
     evaluate.add_argument("run_dir", type=Path)
     evaluate.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
@@ -104,7 +129,91 @@ def _build_parser() -> argparse.ArgumentParser:
     stats.add_argument("--out", type=Path, default=None, help="folder for the cache and query logs (vlm teacher)")
     _add_config_flags(stats, TeacherConfig, prefix="teacher.")
     stats.add_argument("--teacher", dest="teacher.teacher", default=None, help="shortcut for --teacher.teacher")
+    frm = sub.add_parser("frm", help="the formal-reward search alone on labelled rollouts (F_p per candidate)")
+    frm.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
+    frm.add_argument("--proposer", dest="frm.proposer", default=None, help="offline or llm")
+    frm.add_argument("--labels", type=int, default=500, help="labelled pairs")
+    frm.add_argument("--iterations", type=int, default=5, help="searches")
+    frm.add_argument("--candidates", type=int, default=4, help="candidates per search")
+    frm.add_argument("--episodes", type=int, default=20, help="rollout episodes")
+    frm.add_argument("--seed", type=int, default=0, help="seed")
+    frm.add_argument("--out", type=Path, default=None, help="folder for candidates, cache and logs")
+    _add_config_flags(frm, TeacherConfig, prefix="teacher.")
+    frm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
+    _add_config_flags(frm, FormalConfig, prefix="frm.")
+    rrm = sub.add_parser("rrm", help="learn a residual reward from labelled rollouts; rho with true progress")
+    rrm.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
+    rrm.add_argument("--labels", type=int, default=500, help="labelled pairs")
+    rrm.add_argument("--kl-weights", default="5,0", help="comma-separated alphas to compare on the same labels")
+    rrm.add_argument("--frame-size", type=int, default=48, help="frame side the reward model consumes")
+    rrm.add_argument("--episodes", type=int, default=20, help="rollout episodes")
+    rrm.add_argument("--seed", type=int, default=0, help="seed")
+    rrm.add_argument("--out", type=Path, default=None, help="folder for cache and logs (vlm teacher)")
+    _add_config_flags(rrm, TeacherConfig, prefix="teacher.")
+    rrm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
+    _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
+    report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
+    report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
+    report.add_argument("--plot", type=Path, default=None, help="PNG path (default: report.png beside the first)")
     return parser
+
+
+def _cmd_frm(args: argparse.Namespace) -> None:
+    from corerl.analysis.standalone import run_frm
+
+    teacher = apply_overrides(TeacherConfig(), _dotted(args, "teacher."))
+    formal = apply_overrides(FormalConfig(), _dotted(args, "frm."))
+    records = run_frm(
+        args.task,
+        formal.proposer,
+        args.labels,
+        args.iterations,
+        args.candidates,
+        args.seed,
+        teacher,
+        formal,
+        args.episodes,
+        args.out,
+    )
+    tail = records.pop()
+    print(f"{args.task}: {tail['labels']} labels, proposer {formal.proposer}, teacher {teacher.teacher}")
+    for r in records:
+        parts = [
+            f"{cid[:8]} " + (f"F_p {fp:.3f}" if fp is not None else f"rejected ({reason[:60]})")
+            for cid, status, fp, reason in r["candidates"]
+        ]
+        print(f"search {r['iteration']}: " + "; ".join(parts) + f"  -> best {r['best'][:8]} F_p {r['best_fp']:.3f}")
+    print("chosen program:\n" + tail["best_source"])
+
+
+def _cmd_rrm(args: argparse.Namespace) -> None:
+    from corerl.analysis.standalone import run_rrm
+
+    teacher = apply_overrides(TeacherConfig(), _dotted(args, "teacher."))
+    residual = apply_overrides(ResidualConfig(), _dotted(args, "rrm."))
+    try:
+        alphas = [float(a) for a in args.kl_weights.split(",")]
+    except ValueError:
+        raise ConfigError(f"--kl-weights must be comma-separated numbers, got {args.kl_weights!r}") from None
+    result = run_rrm(
+        args.task, args.labels, alphas, args.seed, teacher, residual, args.frame_size, args.episodes, out=args.out
+    )
+    print(f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}")
+    for alpha, r in result["rho"].items():
+        print(
+            f"alpha {alpha:g}: Spearman rho with true progress along expert trajectories {r['spearman']:.3f} "
+            f"(train accuracy {r.get('accuracy', float('nan')):.3f})"
+        )
+    print("paper (Fig. 6, real VLM): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
+
+
+def _cmd_report(args: argparse.Namespace) -> None:
+    from corerl.analysis.report import load_runs, plot, table
+
+    runs = load_runs(args.run_dirs)
+    print(table(runs))
+    path = args.plot or Path(args.run_dirs[0]) / "report.png"
+    print(f"learning curves: {plot(runs, path)}")
 
 
 def _cmd_teacher_stats(args: argparse.Namespace) -> None:
@@ -162,7 +271,12 @@ def _cmd_train(args: argparse.Namespace) -> None:
         trainer = Trainer(config, args.resume, resume=True)
         print(f"resuming {args.resume} at step {trainer.step}", file=sys.stderr)
     else:
-        config = apply_overrides(preset(args.preset), _overrides(args))
+        overrides = _overrides(args)
+        if args.frm_iterations is not None:
+            if args.frm_iterations < 0:
+                raise ConfigError(f"--frm-iterations must be >= 0, got {args.frm_iterations}")
+            overrides.setdefault("frm", {})["searches"] = args.frm_iterations + 1
+        config = apply_overrides(preset(args.preset), overrides)
         task_spec(config.task)
         get_method(config.method)
         out = args.out or Path("runs") / (
@@ -172,6 +286,20 @@ def _cmd_train(args: argparse.Namespace) -> None:
         print(f"run folder: {out}", file=sys.stderr)
     summary = trainer.run()
     print(json.dumps({k: v for k, v in summary.items() if k != "eval_curve"}, indent=2))
+    from corerl.analysis.report import load_runs, plot
+
+    curve = plot(load_runs([trainer.run_dir]), trainer.run_dir / "curves.png")
+    print(f"\nrun folder: {trainer.run_dir}", file=sys.stderr)
+    print(f"  learning curves: {curve}", file=sys.stderr)
+    print(f"  summary:         {trainer.run_dir / 'summary.json'}", file=sys.stderr)
+    if summary.get("video"):
+        print(f"  video:           {trainer.run_dir / summary['video']}", file=sys.stderr)
+    if summary.get("offline_stand_ins"):
+        print(
+            f"  NOTE: offline stand-ins were used for the {' and the '.join(summary['offline_stand_ins'])} "
+            "(no API model); see README 'Offline stand-ins'.",
+            file=sys.stderr,
+        )
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
@@ -204,6 +332,9 @@ def main(argv: list[str] | None = None) -> int:
             "train": lambda: _cmd_train(args),
             "eval": lambda: _cmd_eval(args),
             "teacher-stats": lambda: _cmd_teacher_stats(args),
+            "frm": lambda: _cmd_frm(args),
+            "rrm": lambda: _cmd_rrm(args),
+            "report": lambda: _cmd_report(args),
         }[args.command]()
     except CorerlError as err:
         sys.stderr.write(f"corerl: error: {err}\n")

@@ -71,8 +71,12 @@ class _ShareStore:
         return {"labels": len(self.store), "new": len(pairs) - reused, "reused": reused, "failed": self.failed}
 
     def state_dict(self) -> dict:
-        return {"rng": self.sampler.rng.bit_generator.state, "failed": self.failed, "collected": self.collected,
-                "teacher": getattr(self.teacher, "state_dict", dict)()}
+        return {
+            "rng": self.sampler.rng.bit_generator.state,
+            "failed": self.failed,
+            "collected": self.collected,
+            "teacher": getattr(self.teacher, "state_dict", dict)(),
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.sampler.rng.bit_generator.state = state["rng"]
@@ -83,9 +87,15 @@ class _ShareStore:
 
     def summary(self) -> dict:
         usage = getattr(self.teacher, "usage", dict)()
-        return {"teacher": self.teacher.name, "teacher_offline": self.teacher.offline, **self.store.counts(),
-                "failed_queries": self.failed, "images_sent": usage.get("images_sent", 0),
-                "vlm_tokens": usage.get("tokens", 0), "vlm_cost_usd": usage.get("cost_usd", 0.0)}
+        return {
+            "teacher": self.teacher.name,
+            "teacher_offline": self.teacher.offline,
+            **self.store.counts(),
+            "failed_queries": self.failed,
+            "images_sent": usage.get("images_sent", 0),
+            "vlm_tokens": usage.get("tokens", 0),
+            "vlm_cost_usd": usage.get("cost_usd", 0.0),
+        }
 
 
 def shared_feedback(trainer: Trainer) -> _ShareStore:
@@ -114,8 +124,9 @@ class FormalRewardModule:
         if cfg.proposer == "llm":
             from corerl.feedback.client import ChatClient
 
-            self.client = ChatClient(cfg.provider, trainer.run_dir / "query_cache.sqlite",
-                                     trainer.run_dir / "formal" / "requests.jsonl")
+            self.client = ChatClient(
+                cfg.provider, trainer.run_dir / "query_cache.sqlite", trainer.run_dir / "formal" / "requests.jsonl"
+            )
             proposer = LLMProposer(self.client)
         else:
             proposer = OfflineProposer(trainer.config.seed + 31)
@@ -162,9 +173,15 @@ class FormalRewardModule:
             return {}
         recent = trainer.recent_indices(self.cfg.feedback_episodes)
         obs = trainer.buffer.next_obs[recent].cpu().numpy()
-        feedback = policy_feedback(self.search.best_program, trainer.spec, obs,
-                                   trainer.buffer.action[recent].cpu().numpy(), trainer.recent_success(
-                                       self.cfg.feedback_episodes), self.cfg.feedback_episodes, self.search.failures())
+        feedback = policy_feedback(
+            self.search.best_program,
+            trainer.spec,
+            obs,
+            trainer.buffer.action[recent].cpu().numpy(),
+            trainer.recent_success(self.cfg.feedback_episodes),
+            self.cfg.feedback_episodes,
+            self.search.failures(),
+        )
         best = self.search.search(fp_scorer(trainer.spec, items), feedback)
         self._program[0] = self.search.best_program
         trainer.relabel("formal")
@@ -180,13 +197,21 @@ class FormalRewardModule:
 
     def summary(self) -> dict:
         best = self.search.best
-        out = {"proposer": self.search.proposer.name, "proposer_offline": self.cfg.proposer == "offline",
-               "formal_searches": self.search.iterations, "formal_best": None if best is None else best.id,
-               "formal_best_fp": None if best is None else best.fp, "formal_init_steps": self.init_steps_used}
+        out = {
+            "proposer": self.search.proposer.name,
+            "proposer_offline": self.cfg.proposer == "offline",
+            "formal_searches": self.search.iterations,
+            "formal_best": None if best is None else best.id,
+            "formal_best_fp": None if best is None else best.fp,
+            "formal_init_steps": self.init_steps_used,
+        }
         if self.client is not None:
             u = self.client.usage
-            out.update(llm_model=self.client.model, llm_tokens=u.prompt_tokens + u.completion_tokens,
-                       llm_cost_usd=round(u.cost_usd, 6))
+            out.update(
+                llm_model=self.client.model,
+                llm_tokens=u.prompt_tokens + u.completion_tokens,
+                llm_cost_usd=round(u.cost_usd, 6),
+            )
         return out
 
 
@@ -196,8 +221,15 @@ def task_completion(trainer: Trainer, program: RewardProgram, steps: int, index:
 
     cfg = trainer.config
     child = dataclasses.replace(
-        cfg, steps=steps, random_steps=min(cfg.random_steps, steps // 2), eval_every=steps, checkpoint_every=steps,
-        eval_episodes=cfg.frm.init_eval_episodes, video=False, tensorboard=False, progress_bar=False,
+        cfg,
+        steps=steps,
+        random_steps=min(cfg.random_steps, steps // 2),
+        eval_every=steps,
+        checkpoint_every=steps,
+        eval_episodes=cfg.frm.init_eval_episodes,
+        video=False,
+        tensorboard=False,
+        progress_bar=False,
         seed=cfg.seed * 1000 + index,
     )
     probe = Method("fc-probe", "", "F_c probe", {"formal": 1.0})
@@ -217,8 +249,9 @@ class ResidualRewardModule:
         train: Whether to learn the residual reward (False: only collect labels, e.g. for F_p in ``frm``).
     """
 
-    def __init__(self, trainer: Trainer, kl_weight: float | None = None, train: bool = True,
-                 clip: float | None = None) -> None:
+    def __init__(
+        self, trainer: Trainer, kl_weight: float | None = None, train: bool = True, clip: float | None = None
+    ) -> None:
         from corerl.rewards.residual import ResidualRewardModel
 
         cfg = trainer.config.rrm
@@ -228,9 +261,16 @@ class ResidualRewardModule:
         self.model = None
         if train:
             self.model = ResidualRewardModel(
-                cfg.members, trainer.config.frame_size, cfg.architecture,
-                cfg.kl_weight if kl_weight is None else kl_weight, cfg.lr, cfg.batch_size, cfg.max_epochs,
-                cfg.early_stop_accuracy, trainer.device, trainer.config.seed + 41,
+                cfg.members,
+                trainer.config.frame_size,
+                cfg.architecture,
+                cfg.kl_weight if kl_weight is None else kl_weight,
+                cfg.lr,
+                cfg.batch_size,
+                cfg.max_epochs,
+                cfg.early_stop_accuracy,
+                trainer.device,
+                trainer.config.seed + 41,
             )
             trainer.reward_sources["residual"] = self._source
         trainer.plugins["residual"] = self

@@ -84,8 +84,17 @@ class PreferenceStore:
         w1 = None if preference.w1 is None else np.asarray(preference.w1, np.float64).tobytes()
         self._db.execute(
             "INSERT INTO labels (query_id, y, source, w0, w1, scores, first, second, step) VALUES (?,?,?,?,?,?,?,?,?)",
-            (pair.query_id, preference.y, preference.source, w0, w1, json.dumps(preference.scores),
-             _pack(pair.first), _pack(pair.second), step),
+            (
+                pair.query_id,
+                preference.y,
+                preference.source,
+                w0,
+                w1,
+                json.dumps(preference.scores),
+                _pack(pair.first),
+                _pack(pair.second),
+                step,
+            ),
         )
         if self._cache is not None:
             self._cache.append((pair, preference))
@@ -98,8 +107,13 @@ class PreferenceStore:
         if row is None:
             return None
         scores = json.loads(row[4])
-        return Preference(row[0], _weights(row[1]), _weights(row[2]), row[3],
-                          None if scores is None else (tuple(scores[0]), tuple(scores[1])))
+        return Preference(
+            row[0],
+            _weights(row[1]),
+            _weights(row[2]),
+            row[3],
+            None if scores is None else (tuple(scores[0]), tuple(scores[1])),
+        )
 
     def items(self) -> list[tuple[SegmentPair, Preference]]:
         """All labelled pairs in arrival order (loaded once, then kept in memory)."""
@@ -110,8 +124,13 @@ class PreferenceStore:
             self._cache = []
             for qid, y, w0, w1, source, scores, first, second in rows:
                 scores = json.loads(scores)
-                pref = Preference(y, _weights(w0), _weights(w1), source,
-                                  None if scores is None else (tuple(scores[0]), tuple(scores[1])))
+                pref = Preference(
+                    y,
+                    _weights(w0),
+                    _weights(w1),
+                    source,
+                    None if scores is None else (tuple(scores[0]), tuple(scores[1])),
+                )
                 self._cache.append((SegmentPair(_unpack(first), _unpack(second), qid), pref))
         return list(self._cache)
 

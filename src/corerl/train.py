@@ -123,8 +123,9 @@ class Trainer:
                     plugin.before_training()
             self.initialized = True
         sources = [(self.buffer.reward_index(k), fn) for k, fn in self.reward_sources.items()]
-        columns = {name: self.buffer.reward_index(name) for name in ("formal", "residual")
-                   if name in self.buffer.reward_names}
+        columns = {
+            name: self.buffer.reward_index(name) for name in ("formal", "residual") if name in self.buffer.reward_names
+        }
         try:
             # a stop inside an episode runs on to the episode's end, where checkpoints are taken
             while (self.step < stop or obs is not None) and self.step < cfg.steps:

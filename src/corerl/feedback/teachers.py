@@ -157,8 +157,12 @@ class SimulatedVLM:
 
     def state_dict(self) -> dict:
         """Generator and calibration pools (for exact resume)."""
-        return {"rng": self.rng.bit_generator.state, "gaps": self._gaps.values.copy(),
-                "progress": self._progress.values.copy(), "corr_at": self._corr_at}
+        return {
+            "rng": self.rng.bit_generator.state,
+            "gaps": self._gaps.values.copy(),
+            "progress": self._progress.values.copy(),
+            "corr_at": self._corr_at,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`."""
@@ -318,8 +322,13 @@ class VideoVLMTeacher:
     def usage(self) -> dict:
         """Images, tokens and dollars of the client so far."""
         u = self.client.usage
-        return {"images_sent": u.images_sent, "tokens": u.prompt_tokens + u.completion_tokens,
-                "cost_usd": round(u.cost_usd, 6), "requests": u.requests, "cache_hits": u.cache_hits}
+        return {
+            "images_sent": u.images_sent,
+            "tokens": u.prompt_tokens + u.completion_tokens,
+            "cost_usd": round(u.cost_usd, 6),
+            "requests": u.requests,
+            "cache_hits": u.cache_hits,
+        }
 
     def _clip(self, segment) -> list[np.ndarray]:
         from corerl.types import frame_positions

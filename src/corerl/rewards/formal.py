@@ -73,8 +73,14 @@ class FormalRewardSearch:
         limits: Sandbox limits of every program.
     """
 
-    def __init__(self, spec: TaskSpec, proposer: RewardProposer, candidates: int = 4, out_dir: Path | None = None,
-                 limits: SandboxLimits | None = None) -> None:
+    def __init__(
+        self,
+        spec: TaskSpec,
+        proposer: RewardProposer,
+        candidates: int = 4,
+        out_dir: Path | None = None,
+        limits: SandboxLimits | None = None,
+    ) -> None:
         self.spec = spec
         self.proposer = proposer
         self.k = candidates
@@ -92,11 +98,13 @@ class FormalRewardSearch:
         except RewardProgramError as err:
             import hashlib
 
-            return Candidate(hashlib.sha256(answer.encode()).hexdigest()[:12], iteration, answer, "rejected",
-                             str(err)), None
+            return Candidate(
+                hashlib.sha256(answer.encode()).hexdigest()[:12], iteration, answer, "rejected", str(err)
+            ), None
 
-    def search(self, score: Callable[[RewardProgram], float], feedback: PolicyFeedback | None = None,
-               score_name: str = "fp") -> Candidate:
+    def search(
+        self, score: Callable[[RewardProgram], float], feedback: PolicyFeedback | None = None, score_name: str = "fp"
+    ) -> Candidate:
         """One search: propose, compile, score with ``score`` (F_p or F_c), choose, log. Returns the best."""
         iteration = self.iterations
         answers = self.proposer.propose(self.spec, self.best.source if self.best else None, feedback, self.k)
@@ -129,8 +137,9 @@ class FormalRewardSearch:
         self._write(iteration, round_candidates)
         self.iterations += 1
         if self.best is None:
-            raise RewardProgramError("every candidate of the first search was rejected: " + "; ".join(
-                c.reason for c in round_candidates))
+            raise RewardProgramError(
+                "every candidate of the first search was rejected: " + "; ".join(c.reason for c in round_candidates)
+            )
         return self.best
 
     def failures(self, iteration: int | None = None) -> list[str]:
@@ -147,9 +156,17 @@ class FormalRewardSearch:
             for c in candidates:
                 (folder / f"{c.id}.py").write_text(c.source)
                 f.write(json.dumps({**asdict(c), "source": None, "file": f"candidates/{c.id}.py"}) + "\n")
-            f.write(json.dumps({"iteration": iteration, "best": self.best.id if self.best else None,
-                                "best_fp": self.best.fp if self.best else None,
-                                "best_fc": self.best.fc if self.best else None}) + "\n")
+            f.write(
+                json.dumps(
+                    {
+                        "iteration": iteration,
+                        "best": self.best.id if self.best else None,
+                        "best_fp": self.best.fp if self.best else None,
+                        "best_fc": self.best.fc if self.best else None,
+                    }
+                )
+                + "\n"
+            )
         if self.best is not None:
             (self.out_dir / "best.py").write_text(self.best.source)
 
@@ -184,8 +201,15 @@ def fp_scorer(spec: TaskSpec, items: Sequence[tuple[SegmentPair, Preference]]) -
     return score
 
 
-def policy_feedback(program: RewardProgram, spec: TaskSpec, obs: np.ndarray, act: np.ndarray, task_score: float,
-                    window: int, failures: list[str] | None = None) -> PolicyFeedback:
+def policy_feedback(
+    program: RewardProgram,
+    spec: TaskSpec,
+    obs: np.ndarray,
+    act: np.ndarray,
+    task_score: float,
+    window: int,
+    failures: list[str] | None = None,
+) -> PolicyFeedback:
     """Per-component (max, mean, min) of ``program`` on recent transitions, plus the task score."""
     total, components = program(obs, act, targets(spec, obs))
     parts = components or {"total": total}

@@ -269,7 +269,9 @@ class RewardProgram:
             self._worker = _Worker(self.source, self.limits)
         return self._worker
 
-    def __call__(self, obs: np.ndarray, act: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def __call__(
+        self, obs: np.ndarray, act: np.ndarray, target: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         obs, act, target = (np.ascontiguousarray(x, dtype=np.float64) for x in (obs, act, target))
         n = len(obs)
         if not (len(act) == n == len(target)) or obs.ndim != 2 or act.ndim != 2 or target.ndim != 2:

@@ -35,8 +35,9 @@ class PolicyFeedback:
 
     def text(self) -> str:
         """The statistics part of the paper's policy-feedback prompt."""
-        lines = [f"{name}: max {mx:.4f}, mean {mean:.4f}, min {mn:.4f}" for name, (mx, mean, mn) in
-                 self.components.items()]
+        lines = [
+            f"{name}: max {mx:.4f}, mean {mean:.4f}, min {mn:.4f}" for name, (mx, mean, mn) in self.components.items()
+        ]
         lines.append(f"task_score: {self.task_score:.4f}")
         return "\n".join(lines)
 
@@ -83,9 +84,7 @@ def _render(components: list[_Component], task: TaskSpec) -> str:
         else:
             lines.append(f"    {var}_temperature = {c.temperature:.4f}")
             lines.append(f"    {var}_weight = {c.weight:.4f}")
-            lines.append(
-                f"    {var} = {var}_weight * np.exp(-np.linalg.norm({c.a} - {c.b}) / {var}_temperature)"
-            )
+            lines.append(f"    {var} = {var}_weight * np.exp(-np.linalg.norm({c.a} - {c.b}) / {var}_temperature)")
         total.append(var)
     lines.append(f"    total = {' + '.join(total)}")
     lines.append("    return total, {" + ", ".join(f'"{v}": {v}' for v in total) + "}")
@@ -148,7 +147,9 @@ class OfflineProposer:
             c = flat[int(self.rng.integers(len(flat)))]
             components.remove(c)
             if self.rng.uniform() < 0.7:  # retune instead of dropping: a wider temperature un-flattens exp(-d/T)
-                components.append(_Component(c.kind, c.a, c.b, c.weight, c.temperature * float(self.rng.choice([2, 4]))))
+                components.append(
+                    _Component(c.kind, c.a, c.b, c.weight, c.temperature * float(self.rng.choice([2, 4])))
+                )
         elif move == "dominant" and dominant:
             c = dominant[0]
             components[components.index(c)] = _Component(c.kind, c.a, c.b, c.weight * 0.5, c.temperature)
@@ -161,8 +162,13 @@ class OfflineProposer:
                 components.append(_Component("distance", a, b, float(self.rng.uniform(0.1, 0.5)), temp))
         # always jitter weights and temperatures a little so that no two candidates are identical
         components = [
-            _Component(c.kind, c.a, c.b, c.weight * float(math.exp(self.rng.normal(0, 0.3))),
-                       c.temperature * float(math.exp(self.rng.normal(0, 0.3))))
+            _Component(
+                c.kind,
+                c.a,
+                c.b,
+                c.weight * float(math.exp(self.rng.normal(0, 0.3))),
+                c.temperature * float(math.exp(self.rng.normal(0, 0.3))),
+            )
             for c in components
         ] or self._random(task)
         return self._normalise(components)
@@ -171,8 +177,10 @@ class OfflineProposer:
         """Generator state and the component lists behind the sources written so far."""
         from dataclasses import asdict
 
-        return {"rng": self.rng.bit_generator.state,
-                "specs": {src: [asdict(c) for c in comps] for src, comps in self._specs.items()}}
+        return {
+            "rng": self.rng.bit_generator.state,
+            "specs": {src: [asdict(c) for c in comps] for src, comps in self._specs.items()},
+        }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`."""
@@ -215,12 +223,22 @@ class LLMProposer:
         if best is not None:
             failures = ""
             if feedback and feedback.failures:
-                failures = "\nThese candidates of the last round were rejected:\n" + "\n".join(
-                    f"- {f}" for f in feedback.failures
-                ) + "\n"
-            messages.append({"role": "user", "content": _prompt("frm_feedback.txt").format(
-                best_source=best.strip(), window=feedback.window if feedback else 0,
-                statistics=feedback.text() if feedback else "(no statistics yet)", failures=failures)})
+                failures = (
+                    "\nThese candidates of the last round were rejected:\n"
+                    + "\n".join(f"- {f}" for f in feedback.failures)
+                    + "\n"
+                )
+            messages.append(
+                {
+                    "role": "user",
+                    "content": _prompt("frm_feedback.txt").format(
+                        best_source=best.strip(),
+                        window=feedback.window if feedback else 0,
+                        statistics=feedback.text() if feedback else "(no statistics yet)",
+                        failures=failures,
+                    ),
+                }
+            )
         return messages
 
     def propose(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None, k: int) -> list[str]:

@@ -82,8 +82,9 @@ class ResNet18(nn.Module):
 
     def __init__(self) -> None:
         super().__init__()
-        self.stem = nn.Sequential(nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU(),
-                                  nn.MaxPool2d(3, 2, 1))
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU(), nn.MaxPool2d(3, 2, 1)
+        )
         layers, cin = [], 64
         for cout, stride in ((64, 1), (128, 2), (256, 2), (512, 2)):
             layers += [_Block(cin, cout, stride), _Block(cout, cout, 1)]
@@ -150,9 +151,19 @@ class ResidualRewardModel:
         seed: Seeds initialisation and minibatch orders.
     """
 
-    def __init__(self, members: int = 3, frame_size: int = 64, architecture: str = "cnn", kl_weight: float = 5.0,
-                 lr: float = 3e-4, batch_size: int = 32, max_epochs: int = 50, early_stop_accuracy: float = 0.97,
-                 device: str | torch.device = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self,
+        members: int = 3,
+        frame_size: int = 64,
+        architecture: str = "cnn",
+        kl_weight: float = 5.0,
+        lr: float = 3e-4,
+        batch_size: int = 32,
+        max_epochs: int = 50,
+        early_stop_accuracy: float = 0.97,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+    ) -> None:
         torch.manual_seed(seed)
         self.device = torch.device(device)
         cls = {"cnn": EnsembleCNN, "resnet18": EnsembleResNet}[architecture]
@@ -183,8 +194,9 @@ class ResidualRewardModel:
         usable = [(p, pref) for p, pref in items if pref.comparable and p.first.frames is not None]
         if not usable:
             return {"pairs": 0}
-        frames = torch.as_tensor(np.stack([np.stack([p.first.frames, p.second.frames]) for p, _ in usable]),
-                                 device=self.device)  # [P, 2, L, H, W, 3]
+        frames = torch.as_tensor(
+            np.stack([np.stack([p.first.frames, p.second.frames]) for p, _ in usable]), device=self.device
+        )  # [P, 2, L, H, W, 3]
         length = frames.shape[2]
         y = torch.tensor([pref.y for _, pref in usable], device=self.device)
         w = torch.zeros(len(usable), 2, length, device=self.device)
@@ -218,8 +230,12 @@ class ResidualRewardModel:
 
     def state_dict(self) -> dict:
         """Weights, optimiser and generator state."""
-        return {"net": self.net.state_dict(), "optim": self.optim.state_dict(), "rng": self.rng.bit_generator.state,
-                "updates": self.updates}
+        return {
+            "net": self.net.state_dict(),
+            "optim": self.optim.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "updates": self.updates,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`."""

@@ -1,0 +1,125 @@
+"""The FRM and RRM on their own, on rollouts of the scripted expert mixed with random actions.
+
+``corerl frm`` shows Reward-Preference Alignment at work (F_p of every candidate per search); ``corerl rrm`` learns
+a residual reward from labelled pairs and reports its Spearman rho with true progress along held-out expert
+trajectories (the paper's Fig. 6 measurement).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from corerl.config import FormalConfig, ResidualConfig, TeacherConfig
+from corerl.feedback.teachers import make_teacher
+from corerl.rollouts import collect
+from corerl.segments import UniformSampler
+from corerl.tasks import make_task, task_spec
+
+
+def labelled_pairs(
+    task: str,
+    teacher_config: TeacherConfig,
+    labels: int,
+    episodes: int,
+    segment: int,
+    seed: int,
+    frame_size: int | None = None,
+    out: Path | None = None,
+    batch: int = 20,
+):
+    """Rollouts, ``labels`` uniformly sampled pairs and their teacher labels (failed queries dropped)."""
+    vlm = teacher_config.teacher == "vlm"
+    buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=vlm)
+    teacher = make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out)
+    pairs = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(buffer, labels)
+    items = []
+    for k in range(0, len(pairs), batch):
+        chunk = pairs[k : k + batch]
+        items += [(p, lab) for p, lab in zip(chunk, teacher.label(chunk), strict=True) if lab is not None]
+    return buffer, teacher, items
+
+
+def run_frm(
+    task: str,
+    proposer: str,
+    labels: int,
+    iterations: int,
+    candidates: int,
+    seed: int,
+    teacher_config: TeacherConfig,
+    formal_config: FormalConfig,
+    episodes: int = 20,
+    out: Path | None = None,
+) -> list[dict]:
+    """Preference searches on a fixed labelled set; returns one record per iteration (candidates and best)."""
+    from corerl.feedback.client import ChatClient
+    from corerl.rewards.formal import FormalRewardSearch, fp_scorer, policy_feedback
+    from corerl.rewards.proposers import LLMProposer, OfflineProposer
+
+    spec = task_spec(task)
+    buffer, _, items = labelled_pairs(task, teacher_config, labels, episodes, 20, seed, out=out)
+    if proposer == "llm":
+        out_dir = Path(out or ".")
+        client = ChatClient(formal_config.provider, out_dir / "query_cache.sqlite", out_dir / "frm_requests.jsonl")
+        writer = LLMProposer(client)
+    else:
+        writer = OfflineProposer(seed)
+    search = FormalRewardSearch(spec, writer, candidates, None if out is None else Path(out) / "formal")
+    score = fp_scorer(spec, items)
+    obs = buffer.next_obs[: buffer.size].numpy()
+    act = buffer.action[: buffer.size].numpy()
+    success = float(np.mean(buffer.progress[: buffer.size] >= 1.0))
+    feedback, records = None, []
+    for iteration in range(iterations):
+        best = search.search(score, feedback)
+        records.append(
+            {
+                "iteration": iteration,
+                "candidates": [(c.id, c.status, c.fp, c.reason) for c in search.history if c.iteration == iteration],
+                "best": best.id,
+                "best_fp": best.fp,
+            }
+        )
+        feedback = policy_feedback(search.best_program, spec, obs, act, success, episodes, search.failures())
+    records.append({"best_source": search.best.source, "labels": len(items)})
+    return records
+
+
+def run_rrm(
+    task: str,
+    labels: int,
+    kl_weights: list[float],
+    seed: int,
+    teacher_config: TeacherConfig,
+    residual_config: ResidualConfig,
+    frame_size: int,
+    episodes: int = 20,
+    test_episodes: int = 5,
+    out: Path | None = None,
+) -> dict:
+    """Learn a residual reward per ``kl_weight`` on the same labels; Spearman rho along expert trajectories."""
+    from corerl.analysis.reward_quality import reward_progress_spearman
+    from corerl.rewards.residual import ResidualRewardModel
+
+    _, _, items = labelled_pairs(task, teacher_config, labels, episodes, residual_config.segment, seed, frame_size, out)
+    test = collect(task, test_episodes, seed + 1000, frame_size=frame_size, expert_share=(1.0, 1.0))
+    results = {"labels": len(items), "comparable": sum(p.comparable for _, p in items), "rho": {}}
+    for kl in kl_weights:
+        model = ResidualRewardModel(
+            residual_config.members,
+            frame_size,
+            residual_config.architecture,
+            kl,
+            residual_config.lr,
+            residual_config.batch_size,
+            residual_config.max_epochs,
+            residual_config.early_stop_accuracy,
+            "cpu",
+            seed,
+        )
+        stats = model.train(items)
+        rho = reward_progress_spearman(lambda idx, m=model: m.reward(test.frames[idx]).numpy(), test)
+        results["rho"][kl] = {"spearman": rho, **stats}
+    return results
