@@ -189,6 +189,7 @@ def test_worker_sees_no_environment_and_cannot_write_files(monkeypatch, tmp_path
     source = code(f"x = np.ones(3)\nreturn 0.0, {{}}  # {target_file}")
     program = compile_reward_program(source)
     program(*batch(2))
-    environ = open(f"/proc/{program._worker.proc.pid}/environ", "rb").read()
+    with open(f"/proc/{program._worker.proc.pid}/environ", "rb") as f:
+        environ = f.read()
     assert b"sk-should-not-leak" not in environ
     assert not target_file.exists()

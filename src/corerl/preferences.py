@@ -44,9 +44,9 @@ def _unpack(blob: bytes) -> Segment:
             data["action"],
             data["progress"],
             data["env_reward"],
-            data["frames"] if "frames" in data else None,
-            data["sim_states"] if "sim_states" in data else None,
-            data["episode_state"] if "episode_state" in data else None,
+            data.get("frames", None),
+            data.get("sim_states", None),
+            data.get("episode_state", None),
         )
 
 

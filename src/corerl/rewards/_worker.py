@@ -57,8 +57,8 @@ class ColumnNumpy:
         value = getattr(np, name)
         if name in self._reduce:
 
-            def reduce(a, axis=None, *args, **kwargs):
-                return value(a, axis=0 if axis is None else axis, *args, **kwargs)
+            def reduce(a, axis=None, **kwargs):
+                return value(a, axis=0 if axis is None else axis, **kwargs)
 
             return reduce
         if name == "dot":

@@ -126,7 +126,7 @@ class FormalRewardSearch:
             scored.append((self.best, self.best_program))
         if scored:
             winner, program = max(scored, key=lambda cp: (getattr(cp[0], score_name), cp[0] is self.best))
-            for candidate, other in scored:
+            for _, other in scored:
                 if other is not program and other is not self.best_program:
                     other.close()
             if program is not self.best_program and self.best_program is not None:
