@@ -309,10 +309,8 @@ class RewardProgram:
             self._worker = None
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-        except Exception:  # noqa: BLE001  (interpreter shutdown)
-            pass
 
 
 def compile_reward_program(source: str, limits: SandboxLimits | None = None) -> RewardProgram:
