@@ -152,6 +152,10 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_config_flags(rrm, TeacherConfig, prefix="teacher.")
     rrm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
     _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
+    bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
+    bench.add_argument("what", choices=["relabel", "render", "reward-model", "memory"], help="which benchmark")
+    bench.add_argument("--steps", type=int, default=500_000, help="transitions (relabel) or run length (memory)")
+    bench.add_argument("--threads", type=int, default=2, help="torch threads (reward-model)")
     report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
     report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
     report.add_argument("--plot", type=Path, default=None, help="PNG path (default: report.png beside the first)")
@@ -205,6 +209,23 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
             f"(train accuracy {r.get('accuracy', float('nan')):.3f})"
         )
     print("paper (Fig. 6, real VLM): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
+
+
+def _cmd_bench(args: argparse.Namespace) -> None:
+    import platform
+
+    from corerl import bench
+
+    result = {
+        "relabel": lambda: bench.bench_relabel(args.steps),
+        "render": lambda: bench.bench_render(),
+        "reward-model": lambda: bench.bench_reward_model(threads=args.threads),
+        "memory": lambda: bench.bench_memory(args.steps),
+    }[args.what]()
+    import os
+
+    result["machine"] = f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}"
+    print(json.dumps(result, indent=2))
 
 
 def _cmd_report(args: argparse.Namespace) -> None:
@@ -335,6 +356,7 @@ def main(argv: list[str] | None = None) -> int:
             "frm": lambda: _cmd_frm(args),
             "rrm": lambda: _cmd_rrm(args),
             "report": lambda: _cmd_report(args),
+            "bench": lambda: _cmd_bench(args),
         }[args.command]()
     except CorerlError as err:
         sys.stderr.write(f"corerl: error: {err}\n")

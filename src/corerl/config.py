@@ -202,6 +202,9 @@ class TrainConfig:
     """Episodes per evaluation, deterministic policy, on a separately seeded environment."""
     checkpoint_every: int = 25_000
     """Steps between checkpoints (rounded up to an episode end; one is also written at the end)."""
+    reward_batch: int = 50
+    """New transitions whose formal/residual rewards are computed together (sandbox and CNN calls are batched);
+    SAC never samples a transition before its rewards are in."""
     buffer_capacity: int = 1_000_000
     """Replay-buffer capacity in transitions (the ring buffer wraps beyond it)."""
     frame_size: int = 48
@@ -332,6 +335,7 @@ def validate(config: Any) -> Any:
             "eval_episodes",
             "checkpoint_every",
             "buffer_capacity",
+            "reward_batch",
             "frame_size",
             "video_size",
             "torch_threads",

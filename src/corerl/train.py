@@ -77,6 +77,7 @@ class Trainer:
         self.eval_history: list[tuple[int, float, float]] = []
         self.wall_s = 0.0
         self.last_eval_progress = 0.0
+        self.eval_progress: list[float] = []  # mean ground-truth progress at the end of each evaluation's episodes
         if resume:
             self._load_checkpoint()
         else:
@@ -117,11 +118,15 @@ class Trainer:
         next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every
         next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         obs = None
+        pending = 0  # newest transitions whose method reward components are not computed yet (never sampled)
         if not self.initialized:
+            start = time.perf_counter()
             for plugin in list(self.plugins.values()):
                 if hasattr(plugin, "before_training"):
                     plugin.before_training()
             self.initialized = True
+            self.wall_s += time.perf_counter() - start  # the initial formal-reward search is part of the run's cost
+            row_clock = time.perf_counter()
         sources = [(self.buffer.reward_index(k), fn) for k, fn in self.reward_sources.items()]
         columns = {
             name: self.buffer.reward_index(name) for name in ("formal", "residual") if name in self.buffer.reward_names
@@ -154,11 +159,18 @@ class Trainer:
                     sim,
                     result.progress,
                 )
-                index = (self.buffer.pos - 1) % self.buffer.capacity
-                for col, fn in sources:  # formal/residual of the new transition from the current models
-                    self.buffer.rewards[index, col] = float(fn(np.array([index]))[0])
-                for name, col in columns.items():
-                    ep_parts[name] += float(self.buffer.rewards[index, col])
+                pending += 1
+                episode_ends = result.terminated or result.truncated or self.step + 1 >= cfg.steps
+                hook_due = any((self.step + 1) >= h.start and (self.step + 1) % h.every == 0 for h in self.hooks)
+                if pending and (pending >= cfg.reward_batch or episode_ends or hook_due or not sources):
+                    if sources:  # formal/residual of the new transitions from the current models, in one batch
+                        idx = (self.buffer.pos - pending + np.arange(pending)) % self.buffer.capacity
+                        for col, fn in sources:
+                            values = torch.as_tensor(fn(idx), dtype=torch.float32, device=self.device)
+                            self.buffer.rewards[torch.as_tensor(idx, device=self.device), col] = values
+                        for name, col in columns.items():
+                            ep_parts[name] += float(self.buffer.rewards[idx, col].sum())
+                    pending = 0
                 ep_return += result.rewards["env_dense"]
                 ep_success |= result.success
                 ep_progress = result.progress
@@ -167,7 +179,8 @@ class Trainer:
                 bar.advance()
 
                 if self.step > cfg.random_steps:
-                    out = self.sac.update(self.buffer.sample(cfg.sac.batch_size, self.reward_weights))
+                    batch = self.buffer.sample(cfg.sac.batch_size, self.reward_weights, exclude_newest=pending)
+                    out = self.sac.update(batch)
                     for key, value in out.items():
                         metrics[key] = metrics[key] + value if key in metrics else value
                     updates_since_row += 1
@@ -198,6 +211,7 @@ class Trainer:
                     if self.step >= next_eval or self.step >= cfg.steps:
                         success, ret = self.evaluate(cfg.eval_episodes)
                         self.eval_history.append((self.step, success, ret))
+                        self.eval_progress.append(self.last_eval_progress)
                         row.update(eval_success=success, eval_return=round(ret, 4))
                         bar.show(success=f"{success:.2f}")
                         next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every
@@ -278,6 +292,7 @@ class Trainer:
             "plugins": {name: plugin.state_dict() for name, plugin in self.plugins.items()},
             "initialized": self.initialized,
             "success_history": self.success_history,
+            "eval_progress": self.eval_progress,
         }
         tmp = path.with_suffix(".tmp")
         torch.save(state, tmp)
@@ -300,6 +315,7 @@ class Trainer:
             plugin.load_state_dict(state["plugins"][name])
         self.initialized = state["initialized"]
         self.success_history = list(state["success_history"])
+        self.eval_progress = list(state["eval_progress"])
 
 
 def steps_to_reach(history: list[tuple[int, float, float]], level: float) -> int | None:
@@ -321,7 +337,10 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
         "final_eval_return": final[2],
         "best_eval_success": max((s for _, s, _ in history), default=math.nan),
         "steps_to_80pct_success": steps_to_reach(history, 0.8),
-        "eval_curve": [{"step": s, "success": v, "return": r} for s, v, r in history],
+        "eval_curve": [
+            {"step": s, "success": v, "return": r, "progress": p}
+            for (s, v, r), p in zip(history, trainer.eval_progress, strict=False)
+        ],
         "wall_hours": round(trainer.wall_s / 3600, 4),
         "steps_per_s": round(trainer.step / max(trainer.wall_s, 1e-9), 1),
         "video": str(video.relative_to(trainer.run_dir)) if video else None,

@@ -95,9 +95,22 @@ def plot(runs: list[dict], path: Path) -> Path:
             steps = sorted({s for c in curves for s, _ in c})
             values = np.array([[dict(c).get(s, np.nan) for s in steps] for c in curves])
             mean, std = np.nanmean(values, 0), np.nanstd(values, 0)
-            line = top.plot(steps, mean, marker="o", ms=3, label=f"{method} (n={len(group)})")[0]
+            line = top.plot(steps, mean, marker="o", ms=3, label=f"{method} success (n={len(group)})")[0]
             if len(group) > 1:
                 top.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
+            progress = [
+                [(c["step"], 100 * c["progress"]) for c in r["summary"]["eval_curve"] if "progress" in c] for r in group
+            ]
+            if any(progress):
+                values = np.array([[dict(c).get(s, np.nan) for s in steps] for c in progress])
+                top.plot(
+                    steps,
+                    np.nanmean(values, 0),
+                    ls="--",
+                    color=line.get_color(),
+                    lw=1,
+                    label=f"{method} true progress at episode end",
+                )
             for r in group[:1]:
                 rows = [x for x in r["rows"] if x.get("formal_return") or x.get("residual_return")]
                 if rows:
@@ -108,7 +121,7 @@ def plot(runs: list[dict], path: Path) -> Path:
                     bottom.plot(x, res, label=f"{method}: residual", lw=1)
                     bottom.plot(x, f + res, label=f"{method}: sum", lw=1.5)
         top.set_title(task)
-        top.set_ylabel("eval success (%)")
+        top.set_ylabel("eval success / progress (%)")
         top.set_ylim(-5, 105)
         top.grid(alpha=0.3)
         top.legend(fontsize=8)

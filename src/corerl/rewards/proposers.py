@@ -6,7 +6,7 @@ Both return source text only; it goes through the same extraction, validation an
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from typing import Protocol
 
@@ -55,15 +55,20 @@ class RewardProposer(Protocol):
 class _Component:
     """``weight * exp(-|a - b| / temperature)`` (distance), or ``-weight * mean(action^2)`` (effort)."""
 
-    kind: str  # "distance" | "effort"
+    kind: str  # "distance" | "effort" | "gripper"
     a: str = ""
     b: str = ""
     weight: float = 0.0
     temperature: float = 0.1
+    axis: str = ""  # "" = Euclidean distance; "x" / "y" / "z" = distance along one axis
 
     @property
     def name(self) -> str:
-        return "action_effort" if self.kind == "effort" else f"{self.a}_to_{self.b}"
+        if self.kind == "effort":
+            return "action_effort"
+        if self.kind == "gripper":
+            return "gripper_open"
+        return f"{self.a}_to_{self.b}" + (f"_{self.axis}" if self.axis else "")
 
 
 def _render(components: list[_Component], task: TaskSpec) -> str:
@@ -81,6 +86,15 @@ def _render(components: list[_Component], task: TaskSpec) -> str:
         if c.kind == "effort":
             lines.append(f"    {var}_weight = {c.weight:.4f}")
             lines.append(f"    {var} = -{var}_weight * np.mean(np.square(action))")
+        elif c.kind == "gripper":
+            part = info.slice_of("gripper_distance_apart")
+            lines.append(f"    {var}_weight = {c.weight:.4f}")
+            lines.append(f"    {var} = {var}_weight * np.clip(observation[{part.start}], 0.0, 1.0)")
+        elif c.axis:
+            k = "xyz".index(c.axis)
+            lines.append(f"    {var}_temperature = {c.temperature:.4f}")
+            lines.append(f"    {var}_weight = {c.weight:.4f}")
+            lines.append(f"    {var} = {var}_weight * np.exp(-np.abs({c.a}[{k}] - {c.b}[{k}]) / {var}_temperature)")
         else:
             lines.append(f"    {var}_temperature = {c.temperature:.4f}")
             lines.append(f"    {var}_weight = {c.weight:.4f}")
@@ -113,23 +127,34 @@ class OfflineProposer:
         return [(a, b) for i, a in enumerate(points) for b in points[i + 1 :]]
 
     def _normalise(self, components: list[_Component]) -> list[_Component]:
-        positive = sum(c.weight for c in components if c.kind == "distance")
+        positive = sum(c.weight for c in components if c.kind != "effort")
         scale = 1.0 / positive if positive > 1.0 else 1.0
         out = []
         for c in components:
-            weight = c.weight * scale if c.kind == "distance" else min(c.weight, 0.2)
-            out.append(_Component(c.kind, c.a, c.b, round(weight, 4), round(c.temperature, 4)))
+            weight = c.weight * scale if c.kind != "effort" else min(c.weight, 0.2)
+            out.append(_Component(c.kind, c.a, c.b, round(weight, 4), round(c.temperature, 4), c.axis))
         return out
 
     def _random(self, task: TaskSpec) -> list[_Component]:
         pairs = self._pairs(task)
         count = int(self.rng.integers(1, min(3, len(pairs)) + 1))
         chosen = [pairs[i] for i in self.rng.choice(len(pairs), size=count, replace=False)]
-        raw = self.rng.dirichlet(np.ones(count))
+        raw = self.rng.dirichlet(np.ones(count + 1))
+        # like a first LLM draft: plausible terms, some only partly aligned (one axis, the gripper opening)
         components = [
-            _Component("distance", a, b, float(w), float(math.exp(self.rng.uniform(math.log(0.02), math.log(0.5)))))
-            for (a, b), w in zip(chosen, raw, strict=True)
+            _Component(
+                "distance",
+                a,
+                b,
+                float(w),
+                float(math.exp(self.rng.uniform(math.log(0.02), math.log(0.5)))),
+                "" if self.rng.uniform() < 0.4 else str(self.rng.choice(list("xyz"))),
+            )
+            for (a, b), w in zip(chosen, raw[:-1], strict=True)
         ]
+        names = {p.name for p in task.reward_info.observation}
+        if "gripper_distance_apart" in names and self.rng.uniform() < 0.3:
+            components.append(_Component("gripper", weight=float(raw[-1])))
         if self.rng.uniform() < 0.3:
             components.append(_Component("effort", weight=float(self.rng.uniform(0.01, 0.1))))
         return self._normalise(components)
@@ -142,19 +167,20 @@ class OfflineProposer:
         flat = [c for c in components if spans[c.name] is not None and spans[c.name] < 0.05 * max(c.weight, 1e-6)]
         total_mean = sum(means.values()) or 1.0
         dominant = [c for c in components if means[c.name] > 0.7 * total_mean and len(components) > 1]
-        move = self.rng.choice(["flat", "dominant", "add", "jitter"])
+        move = self.rng.choice(["flat", "dominant", "add", "full", "jitter"])
         if move == "flat" and flat:
             c = flat[int(self.rng.integers(len(flat)))]
             components.remove(c)
             if self.rng.uniform() < 0.7:  # retune instead of dropping: a wider temperature un-flattens exp(-d/T)
-                components.append(
-                    _Component(c.kind, c.a, c.b, c.weight, c.temperature * float(self.rng.choice([2, 4])))
-                )
+                components.append(replace(c, temperature=c.temperature * float(self.rng.choice([2, 4]))))
         elif move == "dominant" and dominant:
             c = dominant[0]
-            components[components.index(c)] = _Component(c.kind, c.a, c.b, c.weight * 0.5, c.temperature)
+            components[components.index(c)] = replace(c, weight=c.weight * 0.5)
+        elif move == "full" and any(c.axis for c in components):  # one axis -> the full distance
+            c = next(c for c in components if c.axis)
+            components[components.index(c)] = replace(c, axis="")
         elif move == "add":
-            present = {(c.a, c.b) for c in components}
+            present = {(c.a, c.b) for c in components if not c.axis}
             missing = [p for p in self._pairs(task) if p not in present]
             if missing:
                 a, b = missing[int(self.rng.integers(len(missing)))]
@@ -162,12 +188,10 @@ class OfflineProposer:
                 components.append(_Component("distance", a, b, float(self.rng.uniform(0.1, 0.5)), temp))
         # always jitter weights and temperatures a little so that no two candidates are identical
         components = [
-            _Component(
-                c.kind,
-                c.a,
-                c.b,
-                c.weight * float(math.exp(self.rng.normal(0, 0.3))),
-                c.temperature * float(math.exp(self.rng.normal(0, 0.3))),
+            replace(
+                c,
+                weight=c.weight * float(math.exp(self.rng.normal(0, 0.3))),
+                temperature=c.temperature * float(math.exp(self.rng.normal(0, 0.3))),
             )
             for c in components
         ] or self._random(task)

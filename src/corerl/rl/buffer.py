@@ -134,9 +134,19 @@ class ReplayBuffer:
             for stale in [e for e in self.episode_states if e < oldest]:
                 del self.episode_states[stale]
 
-    def sample(self, batch_size: int, weights: torch.Tensor) -> Batch:
-        """Uniform minibatch; ``weights[k]`` scales reward component ``k`` in the summed reward."""
-        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator, device=self.device)
+    def sample(self, batch_size: int, weights: torch.Tensor, exclude_newest: int = 0) -> Batch:
+        """Uniform minibatch; ``weights[k]`` scales reward component ``k`` in the summed reward.
+
+        ``exclude_newest`` transitions (the most recent, whose rewards are still being computed) are never drawn.
+        """
+        if exclude_newest:
+            oldest = self.pos if self.size == self.capacity else 0
+            offset = torch.randint(
+                0, self.size - exclude_newest, (batch_size,), generator=self.generator, device=self.device
+            )
+            idx = (offset + oldest) % self.capacity
+        else:
+            idx = torch.randint(0, self.size, (batch_size,), generator=self.generator, device=self.device)
         return Batch(
             self.obs[idx], self.action[idx], self.rewards[idx] @ weights, self.next_obs[idx], self.not_done[idx], idx
         )

@@ -1,0 +1,199 @@
+"""``corerl bench``: measurements run side by side with their baseline in one command, reported as ratios.
+
+- ``relabel``: a typical 3-component formal-reward program over N transitions, batched in the sandbox vs the
+  per-transition loop (timed on a slice, extrapolated), the paper's relabel of the whole buffer.
+- ``render``: per-frame cost of the fast renderer (shadows, reflections, MSAA off) vs MuJoCo's defaults.
+- ``reward-model``: residual CNN ensemble, members in sequence (channels-last) vs one grouped convolution.
+- ``memory``: peak RSS of a ``core`` run configured for 500k MetaWorld steps with every buffer filled.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+TYPICAL_PROGRAM = """
+import numpy as np
+def reward_function(observation, action, target_pos):
+    hand_pos = observation[0:3]
+    obj_pos = observation[4:7]
+    reach_temperature = 0.1
+    place_temperature = 0.2
+    reach = 0.3 * np.exp(-np.linalg.norm(hand_pos - obj_pos) / reach_temperature)
+    place = 0.6 * np.exp(-np.linalg.norm(obj_pos - target_pos) / place_temperature)
+    effort = -0.1 * np.sum(np.square(action)) / 4
+    total = reach + place + effort
+    return total, {"reach": reach, "place": place, "effort": effort}
+"""
+
+
+def bench_relabel(transitions: int = 500_000, loop_sample: int = 20_000) -> dict:
+    """Seconds to relabel ``transitions`` with the sandboxed batch path vs a per-transition loop."""
+    from corerl.rewards import compile_reward_program
+
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0, 0.3, (transitions, 39)).astype(np.float32)
+    act = rng.uniform(-1, 1, (transitions, 4)).astype(np.float32)
+    program = compile_reward_program(TYPICAL_PROGRAM)
+    program(obs[:64], act[:64], obs[:64, 36:39])  # decides the mode once
+    start = time.perf_counter()
+    total, _ = program(obs, act, obs[:, 36:39])
+    batched = time.perf_counter() - start
+    scope: dict = {"np": np}
+    exec(TYPICAL_PROGRAM, scope)  # trusted benchmark code: the baseline loop runs in-process, without IPC
+    fn = scope["reward_function"]
+    o, a = obs[:loop_sample].astype(np.float64), act[:loop_sample].astype(np.float64)
+    start = time.perf_counter()
+    ref = np.array([fn(o[i], a[i], o[i, 36:39])[0] for i in range(loop_sample)])
+    loop = (time.perf_counter() - start) * transitions / loop_sample
+    assert np.allclose(ref, total[:loop_sample], rtol=1e-6)
+    program.close()
+    return {
+        "transitions": transitions,
+        "mode": program.mode,
+        "batched_s": round(batched, 3),
+        "loop_s_extrapolated": round(loop, 1),
+        "speedup": round(loop / batched, 1),
+    }
+
+
+def bench_render(frames: int = 100) -> dict:
+    """ms per frame at 300 and 48 px: the fast renderer vs a plain ``mujoco.Renderer`` with MuJoCo's defaults."""
+    import mujoco
+
+    import corerl  # noqa: F401  (GL backend)
+    from corerl.tasks import make_task
+
+    fast_task, plain_task = make_task("metaworld/sweep-into", 0), make_task("metaworld/sweep-into", 0)
+    fast_task.reset()
+    plain_task.reset()
+    model, data = plain_task.env.model, plain_task.env.data  # untouched by the fast renderer's settings
+    camera = mujoco.MjvCamera()
+    spec = plain_task.spec.camera
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:], camera.distance, camera.azimuth, camera.elevation = (
+        spec.lookat,
+        spec.distance,
+        spec.azimuth,
+        spec.elevation,
+    )
+    out = {}
+    for size in (300, 48):
+        fast_task.render(size)
+        start = time.perf_counter()
+        for _ in range(frames):
+            fast_task.render(size)
+        out[f"fast_{size}px_ms"] = round(1000 * (time.perf_counter() - start) / frames, 2)
+        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), size)
+        model.vis.global_.offheight = max(int(model.vis.global_.offheight), size)
+        plain = mujoco.Renderer(model, height=size, width=size)
+        plain.update_scene(data, camera)
+        plain.render()
+        start = time.perf_counter()
+        for _ in range(frames):
+            plain.update_scene(data, camera)
+            plain.render()
+        out[f"mujoco_default_{size}px_ms"] = round(1000 * (time.perf_counter() - start) / frames, 2)
+        plain.close()
+        out[f"speedup_{size}px"] = round(out[f"mujoco_default_{size}px_ms"] / out[f"fast_{size}px_ms"], 1)
+    return out
+
+
+def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2) -> dict:
+    """Forward+backward ms of the 3-member CNN on ``frames`` frames: sequential members vs grouped conv."""
+    import torch
+    from torch import nn
+
+    torch.set_num_threads(threads)
+    from corerl.rewards.residual import EnsembleCNN
+
+    seq = EnsembleCNN(3, size)
+    grouped = nn.Sequential(
+        nn.Conv2d(9, 48, 5, 3, groups=3), nn.ReLU(), nn.Conv2d(48, 96, 3, 2, groups=3), nn.ReLU(),
+        nn.Conv2d(96, 192, 3, 2, groups=3), nn.ReLU(), nn.Conv2d(192, 384, 3, 2, groups=3), nn.ReLU(),
+    )  # fmt: skip
+    x = torch.randint(0, 256, (3, frames, size, size, 3), dtype=torch.uint8)
+
+    def run_seq():
+        seq(x).sum().backward()
+
+    def run_grouped():
+        inp = x.permute(1, 0, 4, 2, 3).reshape(frames, 9, size, size).float() / 255
+        grouped(inp).sum().backward()
+
+    times = {}
+    for name, fn in (("sequential_members", run_seq), ("grouped_conv", run_grouped)):
+        fn()
+        start = time.perf_counter()
+        for _ in range(3):
+            fn()
+        times[f"{name}_ms"] = round(1000 * (time.perf_counter() - start) / 3, 1)
+    times["speedup"] = round(times["grouped_conv_ms"] / times["sequential_members_ms"], 2)
+    return times
+
+
+def _memory_child(steps: int) -> None:
+    import torch
+
+    from corerl.config import apply_overrides, preset
+    from corerl.train import Trainer
+
+    config = apply_overrides(
+        preset("metaworld"),
+        {
+            "task": "metaworld/drawer-open",
+            "method": "core",
+            "steps": steps,
+            "video": False,
+            "tensorboard": False,
+            "progress_bar": False,
+        },
+    )
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(config, tmp)
+        buf = trainer.buffer
+        with torch.no_grad():  # fill every preallocated buffer as a finished run would have
+            for name in ("obs", "next_obs", "action", "rewards", "not_done"):
+                getattr(buf, name).fill_(0.5)
+            buf.frames.fill_(128)
+        buf.sim_states.fill(0.5)
+        buf.progress.fill(0.5)
+        buf.size = buf.capacity
+        buf.episode[:] = np.arange(buf.capacity) // 500
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+        residual = trainer.plugins["residual"]
+        residual.model.updates = 1  # relabel the full buffer with the (untrained) ensemble, as after a session
+        start = time.perf_counter()
+        trainer.relabel("residual")
+        relabel_s = time.perf_counter() - start
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+        print(
+            json.dumps(
+                {
+                    "steps": steps,
+                    "frame_size": config.frame_size,
+                    "frames_gb": buf.frames.numel() / 2**30,
+                    "rss_after_fill_gb": round(before, 2),
+                    "peak_rss_gb": round(peak, 2),
+                    "full_residual_relabel_s": round(relabel_s, 1),
+                }
+            )
+        )
+
+
+def bench_memory(steps: int = 500_000) -> dict:
+    """Peak RSS of a ``core`` run whose buffers are sized for ``steps`` and filled (in a fresh process)."""
+    done = subprocess.run(
+        [sys.executable, "-c", f"from corerl.bench import _memory_child; _memory_child({steps})"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(done.stdout.strip().splitlines()[-1])
