@@ -197,3 +197,51 @@ def bench_memory(steps: int = 500_000) -> dict:
         check=True,
     )
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _corerl_steps_per_s(task: str, method: str, steps: int, threads: int, preset_name: str = "metaworld",
+                        extra: dict | None = None) -> tuple[float, float]:
+    import tempfile
+
+    from corerl.config import apply_overrides, preset
+    from corerl.train import Trainer
+
+    overrides = {"task": task, "method": method, "steps": steps, "torch_threads": threads, "video": False,
+                 "tensorboard": False, "progress_bar": False, "eval_every": 10 * steps,
+                 "checkpoint_every": 10 * steps, "eval_episodes": 1, **(extra or {})}
+    config = apply_overrides(preset(preset_name), overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(config, tmp)
+        start = time.perf_counter()
+        trainer.run()
+        wall = time.perf_counter() - start
+    return steps / wall, wall
+
+
+def bench_sac(task: str = "metaworld/sweep-into", steps: int = 3000, threads: int = 2) -> dict:
+    """corerl's SAC vs Stable-Baselines3's SAC, same settings, env and thread count, back to back."""
+    import torch
+
+    try:
+        from corerl.baselines_sb3 import gym_env, sb3_sac
+    except ImportError as err:  # pragma: no cover
+        raise RuntimeError("bench sac needs the bench extra: pip install -e '.[bench]'") from err
+    ours, _ = _corerl_steps_per_s(task, "env-dense", steps, threads)
+    torch.set_num_threads(threads)
+    model = sb3_sac(gym_env(task, 0), 0, steps)
+    start = time.perf_counter()
+    model.learn(steps)
+    sb3 = steps / (time.perf_counter() - start)
+    return {"task": task, "steps": steps, "threads": threads, "random_steps": 1000,
+            "corerl_steps_per_s": round(ours, 1), "sb3_steps_per_s": round(sb3, 1), "ratio": round(ours / sb3, 2)}
+
+
+def bench_overhead(task: str = "metaworld/drawer-open", steps: int = 6000, threads: int = 2) -> dict:
+    """Wall time of ``core`` (offline stand-ins, the paper's schedule: a session every 4,000 steps) vs ``env-dense``
+    at equal steps; the task-completion search before training is excluded (``--frm.init-steps 0``)."""
+    extra = {"frm": {"init_steps": 0}}
+    _, core_wall = _corerl_steps_per_s(task, "core", steps, threads, extra=extra)
+    _, dense_wall = _corerl_steps_per_s(task, "env-dense", steps, threads)
+    return {"task": task, "steps": steps, "threads": threads, "core_s": round(core_wall, 1),
+            "env_dense_s": round(dense_wall, 1), "ratio": round(core_wall / dense_wall, 2),
+            "note": "paper schedule (N=4000, M=25000) over the first steps; F_c search excluded"}

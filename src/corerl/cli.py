@@ -153,8 +153,11 @@ def _build_parser() -> argparse.ArgumentParser:
     rrm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
     _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
     bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
-    bench.add_argument("what", choices=["relabel", "render", "reward-model", "memory"], help="which benchmark")
-    bench.add_argument("--steps", type=int, default=500_000, help="transitions (relabel) or run length (memory)")
+    bench.add_argument("what", choices=["sac", "overhead", "relabel", "render", "reward-model", "memory"],
+                       help="which benchmark")
+    bench.add_argument("--steps", type=int, default=None,
+                       help="env steps (sac 3000, overhead 6000), transitions (relabel 500k) or run length (memory)")
+    bench.add_argument("--task", default=None, help="task (sac: sweep-into, overhead: drawer-open)")
     bench.add_argument("--threads", type=int, default=2, help="torch threads (reward-model)")
     report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
     report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
@@ -216,11 +219,15 @@ def _cmd_bench(args: argparse.Namespace) -> None:
 
     from corerl import bench
 
+    task = {"task": args.task} if args.task else {}
+    steps = {"steps": args.steps} if args.steps else {}
     result = {
-        "relabel": lambda: bench.bench_relabel(args.steps),
+        "sac": lambda: bench.bench_sac(threads=args.threads, **task, **steps),
+        "overhead": lambda: bench.bench_overhead(threads=args.threads, **task, **steps),
+        "relabel": lambda: bench.bench_relabel(args.steps or 500_000),
         "render": lambda: bench.bench_render(),
         "reward-model": lambda: bench.bench_reward_model(threads=args.threads),
-        "memory": lambda: bench.bench_memory(args.steps),
+        "memory": lambda: bench.bench_memory(args.steps or 500_000),
     }[args.what]()
     import os
 
