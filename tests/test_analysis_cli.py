@@ -1,0 +1,45 @@
+"""The analysis commands: teacher-stats, frm, rrm, report (small budgets)."""
+
+import re
+
+import pytest
+
+from corerl.cli import main
+from corerl.config import apply_overrides, preset
+from corerl.train import Trainer
+
+
+def test_teacher_stats_prints_the_three_shares(capsys):
+    assert main(["teacher-stats", "--task", "metaworld/drawer-open", "--pairs", "200", "--episodes", "4"]) == 0
+    out = capsys.readouterr().out
+    shares = [float(x) for x in re.findall(r"(\d+\.\d) %", out)[:3]]
+    assert sum(shares) == pytest.approx(100.0, abs=0.2) and "offline stand-in" in out
+
+
+def test_frm_prints_every_search(capsys):
+    argv = ["frm", "--task", "metaworld/sweep-into", "--labels", "60", "--iterations", "2", "--episodes", "3"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("search ") == 2 and "F_p" in out and "def reward_function" in out
+
+
+def test_rrm_prints_rho_per_alpha(capsys):
+    argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "40", "--episodes", "3", "--rrm.max-epochs", "1"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "alpha 5:" in out and "alpha 0:" in out
+
+
+def test_report_renders_table_and_png(tmp_path, capsys):
+    for seed in (0, 1):
+        config = apply_overrides(preset("smoke"), {"task": "metaworld/drawer-open", "seed": seed, "steps": 500})
+        Trainer(config, tmp_path / "runs" / f"s{seed}").run()
+    assert main(["report", str(tmp_path / "runs")]) == 0
+    out = capsys.readouterr().out
+    assert "| Env Dense |" in out and "(n=2)" in out
+    assert (tmp_path / "runs" / "report.png").stat().st_size > 10_000
+
+
+def test_bad_kl_weights_is_one_clear_error(capsys):
+    assert main(["rrm", "--kl-weights", "five"]) == 2
+    assert "--kl-weights" in capsys.readouterr().err
