@@ -35,10 +35,15 @@ def test_cli_lists_tasks_and_methods(capsys):
         (["train", "--steps", "abc"], "invalid int value"),
         (["train", "--steps", "-5"], "steps must be > 0"),
         (["train", "--preset", "nope"], "invalid choice"),
+        (["train", "--teacher", "nope"], "valid: simulated, scripted, vlm"),
+        (["train", "--proposer", "gpt"], "valid: offline, llm"),
+        (["train", "--vlm-provider", "acme"], "valid: openai, gemini, vllm"),
+        (["train", "--method", "core", "--teacher", "vlm", "--vlm-provider", "openai"], "OPENAI_API_KEY"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message):
-    done = subprocess.run([sys.executable, "-m", "corerl", *argv], capture_output=True, text=True, timeout=120)
+    env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
+    done = subprocess.run([sys.executable, "-m", "corerl", *argv], capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in done.stderr
@@ -91,6 +96,13 @@ def test_cli_resume_after_a_kill(tmp_path):
     steps = [int(r["step"]) for r in csv.DictReader((run / "metrics.csv").open())]
     assert steps == list(range(500, 2001, 500))
     assert json.loads((run / "summary.json").read_text())["steps"] == 2000
+
+
+@pytest.mark.parametrize("command", ["train", "teacher-stats", "frm", "rrm", "report", "bench", "eval"])
+def test_every_help_page_renders(command, capsys):
+    with pytest.raises(SystemExit) as done:
+        main([command, "--help"])
+    assert done.value.code == 0 and "usage: corerl" in capsys.readouterr().out
 
 
 def test_refuses_to_overwrite_a_run(tmp_path):

@@ -32,8 +32,13 @@ def gym_env(task_name: str, seed: int):
             result = self.task.step(np.asarray(action, dtype=np.float32))
             self.last_success |= result.success
             info = {"success": result.success, "progress": result.progress}
-            return (result.observation.astype(np.float32), result.rewards["env_dense"], result.terminated,
-                    result.truncated, info)
+            return (
+                result.observation.astype(np.float32),
+                result.rewards["env_dense"],
+                result.terminated,
+                result.truncated,
+                info,
+            )
 
     return TaskEnv()
 

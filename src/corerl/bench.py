@@ -199,16 +199,27 @@ def bench_memory(steps: int = 500_000) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _corerl_steps_per_s(task: str, method: str, steps: int, threads: int, preset_name: str = "metaworld",
-                        extra: dict | None = None) -> tuple[float, float]:
+def _corerl_steps_per_s(
+    task: str, method: str, steps: int, threads: int, preset_name: str = "metaworld", extra: dict | None = None
+) -> tuple[float, float]:
     import tempfile
 
     from corerl.config import apply_overrides, preset
     from corerl.train import Trainer
 
-    overrides = {"task": task, "method": method, "steps": steps, "torch_threads": threads, "video": False,
-                 "tensorboard": False, "progress_bar": False, "eval_every": 10 * steps,
-                 "checkpoint_every": 10 * steps, "eval_episodes": 1, **(extra or {})}
+    overrides = {
+        "task": task,
+        "method": method,
+        "steps": steps,
+        "torch_threads": threads,
+        "video": False,
+        "tensorboard": False,
+        "progress_bar": False,
+        "eval_every": 10 * steps,
+        "checkpoint_every": 10 * steps,
+        "eval_episodes": 1,
+        **(extra or {}),
+    }
     config = apply_overrides(preset(preset_name), overrides)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(config, tmp)
@@ -232,8 +243,15 @@ def bench_sac(task: str = "metaworld/sweep-into", steps: int = 3000, threads: in
     start = time.perf_counter()
     model.learn(steps)
     sb3 = steps / (time.perf_counter() - start)
-    return {"task": task, "steps": steps, "threads": threads, "random_steps": 1000,
-            "corerl_steps_per_s": round(ours, 1), "sb3_steps_per_s": round(sb3, 1), "ratio": round(ours / sb3, 2)}
+    return {
+        "task": task,
+        "steps": steps,
+        "threads": threads,
+        "random_steps": 1000,
+        "corerl_steps_per_s": round(ours, 1),
+        "sb3_steps_per_s": round(sb3, 1),
+        "ratio": round(ours / sb3, 2),
+    }
 
 
 def bench_overhead(task: str = "metaworld/drawer-open", steps: int = 6000, threads: int = 2) -> dict:
@@ -242,6 +260,12 @@ def bench_overhead(task: str = "metaworld/drawer-open", steps: int = 6000, threa
     extra = {"frm": {"init_steps": 0}}
     _, core_wall = _corerl_steps_per_s(task, "core", steps, threads, extra=extra)
     _, dense_wall = _corerl_steps_per_s(task, "env-dense", steps, threads)
-    return {"task": task, "steps": steps, "threads": threads, "core_s": round(core_wall, 1),
-            "env_dense_s": round(dense_wall, 1), "ratio": round(core_wall / dense_wall, 2),
-            "note": "paper schedule (N=4000, M=25000) over the first steps; F_c search excluded"}
+    return {
+        "task": task,
+        "steps": steps,
+        "threads": threads,
+        "core_s": round(core_wall, 1),
+        "env_dense_s": round(dense_wall, 1),
+        "ratio": round(core_wall / dense_wall, 2),
+        "note": "paper schedule (N=4000, M=25000) over the first steps; F_c search excluded",
+    }

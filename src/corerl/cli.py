@@ -38,7 +38,7 @@ def _add_config_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = 
             nested.append((f.name, type(default)))
             continue
         flag = f"--{prefix}{f.name.replace('_', '-')}"
-        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
         if isinstance(default, bool):
             parser.add_argument(
                 flag, dest=prefix + f.name, action=argparse.BooleanOptionalAction, default=None, help=help_text
@@ -153,10 +153,15 @@ def _build_parser() -> argparse.ArgumentParser:
     rrm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
     _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
     bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
-    bench.add_argument("what", choices=["sac", "overhead", "relabel", "render", "reward-model", "memory"],
-                       help="which benchmark")
-    bench.add_argument("--steps", type=int, default=None,
-                       help="env steps (sac 3000, overhead 6000), transitions (relabel 500k) or run length (memory)")
+    bench.add_argument(
+        "what", choices=["sac", "overhead", "relabel", "render", "reward-model", "memory"], help="which benchmark"
+    )
+    bench.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="env steps (sac 3000, overhead 6000), transitions (relabel 500k) or run length (memory)",
+    )
     bench.add_argument("--task", default=None, help="task (sac: sweep-into, overhead: drawer-open)")
     bench.add_argument("--threads", type=int, default=2, help="torch threads (reward-model)")
     report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")

@@ -346,6 +346,16 @@ def validate(config: Any) -> Any:
             raise ConfigError(f"{name} must be > 0, got {getattr(config, name)}")
     if isinstance(config, SACConfig) and not (0 < config.gamma <= 1 and 0 < config.tau <= 1):
         raise ConfigError("gamma and tau must lie in (0, 1]")
+    choices = {
+        ("TeacherConfig", "teacher"): ("simulated", "scripted", "vlm"),
+        ("FormalConfig", "proposer"): ("offline", "llm"),
+        ("ResidualConfig", "architecture"): ("cnn", "resnet18"),
+        ("ProviderConfig", "provider"): ("openai", "gemini", "vllm", "sglang", "ollama", "llamacpp"),
+        ("ProviderConfig", "cache"): ("use", "replay", "off"),
+    }
+    for (cls, name), valid in choices.items():
+        if type(config).__name__ == cls and getattr(config, name) not in valid:
+            raise ConfigError(f"unknown {name} {getattr(config, name)!r}; valid: {', '.join(valid)}")
     if isinstance(config, TrainConfig) and config.random_steps < 0:
         raise ConfigError(f"random_steps must be >= 0, got {config.random_steps}")
     return config
