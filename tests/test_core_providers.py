@@ -24,7 +24,10 @@ def reward_function(observation, action, target_pos):
     return total, {"reach": reach, "open": opened}
 ```"""
 
-LABEL = "#decision#: A\n#evaluate task completion for each frame in the video clip#:\nA: [0.2, 0.4, 0.6]\nB: [0.1, 0.1, 0.1]"
+LABEL = (
+    "#decision#: A\n#evaluate task completion for each frame in the video clip#:\n"
+    "A: [0.2, 0.4, 0.6]\nB: [0.1, 0.1, 0.1]"
+)
 
 
 def responder(body):
@@ -107,6 +110,6 @@ def test_replay_mode_reruns_a_core_run_without_requests(server, tmp_path):
     sent = len(server.requests)
     again = Trainer(config("replay"), tmp_path / "b").run()
     assert len(server.requests) == sent  # every answer came from the cache
-    a = [(p.first.start, l.y) for p, l in PreferenceStore(tmp_path / "a" / "preferences.sqlite").items()]
-    b = [(p.first.start, l.y) for p, l in PreferenceStore(tmp_path / "b" / "preferences.sqlite").items()]
+    a = [(p.first.start, lab.y) for p, lab in PreferenceStore(tmp_path / "a" / "preferences.sqlite").items()]
+    b = [(p.first.start, lab.y) for p, lab in PreferenceStore(tmp_path / "b" / "preferences.sqlite").items()]
     assert a == b and first["labels"] == again["labels"] and again["vlm_cost_usd"] == 0
