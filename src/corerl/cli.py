@@ -53,19 +53,10 @@ def _add_config_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = 
         _add_config_flags(group, sub, prefix=f"{prefix}{name}.")
 
 
-def _overrides(args: argparse.Namespace, cls: type = TrainConfig) -> dict:
-    """Nested override dict from the dotted dests that were given on the command line."""
-    out: dict = {}
-    top = {f.name for f in dataclasses.fields(cls)}
-    for key, value in vars(args).items():
-        if value is None or key.split(".")[0] not in top:
-            continue
-        node = out
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return out
+def _overrides(args: argparse.Namespace) -> dict:
+    """Nested TrainConfig overrides from the flags that were given on the command line."""
+    top = {f.name for f in dataclasses.fields(TrainConfig)}
+    return {k: v for k, v in _dotted(args, "").items() if k in top}
 
 
 def _dotted(args: argparse.Namespace, prefix: str) -> dict:

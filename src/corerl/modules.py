@@ -42,7 +42,7 @@ def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], c
     return source
 
 
-class _ShareStore:
+class _SharedFeedback:
     """The run's one preference store, teacher and sampler, shared by the FRM and the RRM of a method."""
 
     def __init__(self, trainer: Trainer) -> None:
@@ -98,10 +98,10 @@ class _ShareStore:
         }
 
 
-def shared_feedback(trainer: Trainer) -> _ShareStore:
+def shared_feedback(trainer: Trainer) -> _SharedFeedback:
     """The trainer's preference store/teacher/sampler, created on first use."""
     if "feedback" not in trainer.plugins:
-        trainer.plugins["feedback"] = _ShareStore(trainer)
+        trainer.plugins["feedback"] = _SharedFeedback(trainer)
     return trainer.plugins["feedback"]
 
 
@@ -310,7 +310,7 @@ class ResidualRewardModule:
         return {"query_sessions": self.sessions, **({"kl_weight": self.model.kl_weight} if self.model else {})}
 
 
-def write_summary_extra(trainer: Trainer) -> dict:
+def plugin_summaries(trainer: Trainer) -> dict:
     """Every plugin's summary, merged (written into ``summary.json``)."""
     out: dict = {}
     for plugin in trainer.plugins.values():

@@ -345,9 +345,9 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
         "steps_per_s": round(trainer.step / max(trainer.wall_s, 1e-9), 1),
         "video": str(video.relative_to(trainer.run_dir)) if video else None,
     }
-    from corerl.modules import write_summary_extra
+    from corerl.modules import plugin_summaries
 
-    extra = write_summary_extra(trainer)
+    extra = plugin_summaries(trainer)
     summary.update(extra)
     summary["labels"] = extra.get("labels", 0)
     summary["images_sent"] = extra.get("images_sent", 0)

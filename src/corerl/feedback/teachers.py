@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 from typing import Protocol
 
@@ -27,6 +26,7 @@ from scipy.special import ndtr, ndtri
 
 from corerl.config import TeacherConfig
 from corerl.errors import ConfigError, ParseError, ProviderError
+from corerl.feedback.templates import load_prompt
 from corerl.types import NO_PREFERENCE, PREFER_FIRST, PREFER_SECOND, Preference, SegmentPair, importance_weights
 
 #: Paper Fig. 5, image level (RL-VLM-F-style single-frame queries): correct, incorrect (no preference = rest).
@@ -277,10 +277,6 @@ class ScriptedTeacher:
         return out
 
 
-def _prompt(name: str) -> str:
-    return resources.files("corerl.feedback").joinpath("prompts", name).read_text()
-
-
 class VideoVLMTeacher:
     """CoRe's video-level labeler (paper eq. 4) on a real VLM through :class:`~corerl.feedback.client.ChatClient`.
 
@@ -344,21 +340,21 @@ class VideoVLMTeacher:
         from corerl.feedback.client import user_message
 
         parts: list = [
-            _prompt("video_analysis.txt").format(task_description=self.spec.description),
+            load_prompt("video_analysis.txt").format(task_description=self.spec.description),
             self.start_image,
             "Completed state of the task:",
             self.goal_image,
-            _prompt("video_analysis_rules.txt").format(frames=self.frames),
+            load_prompt("video_analysis_rules.txt").format(frames=self.frames),
         ]
         for clip, segment in (("A", pair.first), ("B", pair.second)):
             for k, frame in enumerate(self._clip(segment), start=1):
                 parts += [f"Video clip {clip}, frame {k}:", frame]
-        parts.append(_prompt("video_analysis_questions.txt"))
+        parts.append(load_prompt("video_analysis_questions.txt"))
         return user_message(parts)
 
     def label_message(self, analysis: str) -> dict:
         """Stage-2 message: the analysis and the answer format."""
-        text = _prompt("video_label.txt").format(
+        text = load_prompt("video_label.txt").format(
             task_description=self.spec.description,
             analysis=analysis,
             score_list=", ".join(f"score{k}" for k in range(1, self.frames + 1)),

@@ -8,6 +8,7 @@ label scores 0.5 for any strict ordering and 0 for a tie.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -96,8 +97,6 @@ class FormalRewardSearch:
             program = compile_reward_program(answer, self.limits)
             return Candidate(program.id, iteration, program.source, "ok"), program
         except RewardProgramError as err:
-            import hashlib
-
             return Candidate(
                 hashlib.sha256(answer.encode()).hexdigest()[:12], iteration, answer, "rejected", str(err)
             ), None

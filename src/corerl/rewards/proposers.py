@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from typing import Protocol
 
 import numpy as np
 
+from corerl.feedback.templates import load_prompt
 from corerl.tasks.base import TaskSpec
 
 PROPOSERS = ("offline", "llm")
@@ -224,8 +224,6 @@ class OfflineProposer:
 
 
 # -- LLM -----------------------------------------------------------------------------------------------------------
-def _prompt(name: str) -> str:
-    return resources.files("corerl.feedback").joinpath("prompts", name).read_text()
 
 
 class LLMProposer:
@@ -242,8 +240,10 @@ class LLMProposer:
 
     def messages(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None) -> list[dict]:
         """System, user and (after the first iteration) policy-feedback messages."""
-        user = _prompt("frm_user.txt").format(reward_info=task.reward_info.prompt(), task_description=task.description)
-        messages = [{"role": "system", "content": _prompt("frm_system.txt")}, {"role": "user", "content": user}]
+        user = load_prompt("frm_user.txt").format(
+            reward_info=task.reward_info.prompt(), task_description=task.description
+        )
+        messages = [{"role": "system", "content": load_prompt("frm_system.txt")}, {"role": "user", "content": user}]
         if best is not None:
             failures = ""
             if feedback and feedback.failures:
@@ -255,7 +255,7 @@ class LLMProposer:
             messages.append(
                 {
                     "role": "user",
-                    "content": _prompt("frm_feedback.txt").format(
+                    "content": load_prompt("frm_feedback.txt").format(
                         best_source=best.strip(),
                         window=feedback.window if feedback else 0,
                         statistics=feedback.text() if feedback else "(no statistics yet)",
