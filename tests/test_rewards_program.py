@@ -5,23 +5,12 @@ import time
 import numpy as np
 import pytest
 
+from corerl.bench import TYPICAL_PROGRAM
 from corerl.errors import RewardProgramError
 from corerl.rewards import SandboxLimits, compile_reward_program
 from corerl.rewards.program import extract_code
 
-GOOD = """
-import numpy as np
-def reward_function(observation, action, target_pos):
-    hand_pos = observation[0:3]
-    obj_pos = observation[4:7]
-    reach_temperature = 0.1
-    place_temperature = 0.2
-    reach = 0.3 * np.exp(-np.linalg.norm(hand_pos - obj_pos) / reach_temperature)
-    place = 0.6 * np.exp(-np.linalg.norm(obj_pos - target_pos) / place_temperature)
-    effort = -0.1 * np.sum(np.square(action)) / 4
-    total = reach + place + effort
-    return total, {"reach": reach, "place": place, "effort": effort}
-"""
+GOOD = TYPICAL_PROGRAM  # the benchmark's 3-component program
 
 # needs the per-transition loop: python `if` on a value and builtin max/min of scalars
 BRANCHY = """

@@ -73,6 +73,17 @@ def _dotted(args: argparse.Namespace, prefix: str) -> dict:
     return out
 
 
+def _rollout_flags(parser: argparse.ArgumentParser, pairs: int) -> None:
+    """Flags shared by the stand-alone analyses: rollouts, labelled pairs, teacher, seed, output folder."""
+    parser.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
+    parser.add_argument("--pairs", "--labels", dest="pairs", type=int, default=pairs, help="segment pairs to label")
+    parser.add_argument("--episodes", type=int, default=20, help="rollout episodes (random mixed with the expert)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of rollouts, sampling and teacher")
+    parser.add_argument("--out", type=Path, default=None, help="folder for outputs, cache and query logs")
+    _add_config_flags(parser, TeacherConfig, prefix="teacher.")
+    parser.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="corerl", description="CoRe and its baselines: preference-aligned RL on MetaWorld.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -111,37 +122,19 @@ def _build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("run_dir", type=Path)
     evaluate.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
     stats = sub.add_parser("teacher-stats", help="label quality of a teacher against true progress (paper Fig. 5)")
-    stats.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
-    stats.add_argument("--pairs", type=int, default=1000, help="segment pairs to label")
-    stats.add_argument("--episodes", type=int, default=20, help="rollout episodes (random mixed with the expert)")
+    _rollout_flags(stats, pairs=1000)
     stats.add_argument("--segment", type=int, default=20, help="segment length")
     stats.add_argument("--batch", type=int, default=20, help="pairs per query session")
-    stats.add_argument("--seed", type=int, default=0, help="seed of rollouts, sampling and teacher")
-    stats.add_argument("--out", type=Path, default=None, help="folder for the cache and query logs (vlm teacher)")
-    _add_config_flags(stats, TeacherConfig, prefix="teacher.")
-    stats.add_argument("--teacher", dest="teacher.teacher", default=None, help="shortcut for --teacher.teacher")
     frm = sub.add_parser("frm", help="the formal-reward search alone on labelled rollouts (F_p per candidate)")
-    frm.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
+    _rollout_flags(frm, pairs=500)
     frm.add_argument("--proposer", dest="frm.proposer", default=None, help="offline or llm")
-    frm.add_argument("--labels", type=int, default=500, help="labelled pairs")
     frm.add_argument("--iterations", type=int, default=5, help="searches")
     frm.add_argument("--candidates", type=int, default=4, help="candidates per search")
-    frm.add_argument("--episodes", type=int, default=20, help="rollout episodes")
-    frm.add_argument("--seed", type=int, default=0, help="seed")
-    frm.add_argument("--out", type=Path, default=None, help="folder for candidates, cache and logs")
-    _add_config_flags(frm, TeacherConfig, prefix="teacher.")
-    frm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
     _add_config_flags(frm, FormalConfig, prefix="frm.")
     rrm = sub.add_parser("rrm", help="learn a residual reward from labelled rollouts; rho with true progress")
-    rrm.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
-    rrm.add_argument("--labels", type=int, default=500, help="labelled pairs")
+    _rollout_flags(rrm, pairs=500)
     rrm.add_argument("--kl-weights", default="5,0", help="comma-separated alphas to compare on the same labels")
     rrm.add_argument("--frame-size", type=int, default=48, help="frame side the reward model consumes")
-    rrm.add_argument("--episodes", type=int, default=20, help="rollout episodes")
-    rrm.add_argument("--seed", type=int, default=0, help="seed")
-    rrm.add_argument("--out", type=Path, default=None, help="folder for cache and logs (vlm teacher)")
-    _add_config_flags(rrm, TeacherConfig, prefix="teacher.")
-    rrm.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
     _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
     bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
     bench.add_argument(
@@ -169,7 +162,7 @@ def _cmd_frm(args: argparse.Namespace) -> None:
     records = run_frm(
         args.task,
         formal.proposer,
-        args.labels,
+        args.pairs,
         args.iterations,
         args.candidates,
         args.seed,
@@ -199,7 +192,7 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
     except ValueError:
         raise ConfigError(f"--kl-weights must be comma-separated numbers, got {args.kl_weights!r}") from None
     result = run_rrm(
-        args.task, args.labels, alphas, args.seed, teacher, residual, args.frame_size, args.episodes, out=args.out
+        args.task, args.pairs, alphas, args.seed, teacher, residual, args.frame_size, args.episodes, out=args.out
     )
     print(f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}")
     for alpha, r in result["rho"].items():
