@@ -233,10 +233,13 @@ def bench_sac(task: str = "metaworld/sweep-into", steps: int = 3000, threads: in
     """corerl's SAC vs Stable-Baselines3's SAC, same settings, env and thread count, back to back."""
     import torch
 
+    from corerl.baselines_sb3 import gym_env, sb3_sac
+    from corerl.errors import ConfigError
+
     try:
-        from corerl.baselines_sb3 import gym_env, sb3_sac
-    except ImportError as err:  # pragma: no cover
-        raise RuntimeError("bench sac needs the bench extra: pip install -e '.[bench]'") from err
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise ConfigError("bench sac needs Stable-Baselines3: pip install -e '.[bench]'") from None
     ours, _ = _corerl_steps_per_s(task, "env-dense", steps, threads)
     torch.set_num_threads(threads)
     model = sb3_sac(gym_env(task, 0), 0, steps)
