@@ -194,7 +194,10 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
     result = run_rrm(
         args.task, args.pairs, alphas, args.seed, teacher, residual, args.frame_size, args.episodes, out=args.out
     )
-    print(f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}")
+    print(
+        f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}, "
+        f"{result['test_trajectories']} held-out successful expert trajectories"
+    )
     for alpha, r in result["rho"].items():
         print(
             f"alpha {alpha:g}: Spearman rho with true progress along expert trajectories {r['spearman']:.3f} "

@@ -12,15 +12,17 @@ from corerl.rl.buffer import ReplayBuffer
 
 
 def expert_trajectories(buffer: ReplayBuffer, settle_steps: int = 10) -> list[np.ndarray]:
-    """Index arrays of each episode in ``buffer``, cut ``settle_steps`` after the first step with progress 1."""
+    """Index arrays of the successful episodes in ``buffer``, cut ``settle_steps`` after the first solved step.
+
+    Episodes the scripted expert failed are left out: along them progress is not a ground truth to rank against.
+    """
     out = []
     episodes = buffer.episode[: buffer.size]
     for episode in np.unique(episodes):
         idx = np.flatnonzero(episodes == episode)
         solved = np.flatnonzero(buffer.progress[idx] >= 1.0)
         if len(solved):
-            idx = idx[: solved[0] + settle_steps + 1]
-        out.append(idx)
+            out.append(idx[: solved[0] + settle_steps + 1])
     return out
 
 

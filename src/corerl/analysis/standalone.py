@@ -105,7 +105,14 @@ def run_rrm(
 
     _, _, items = labelled_pairs(task, teacher_config, labels, episodes, residual_config.segment, seed, frame_size, out)
     test = collect(task, test_episodes, seed + 1000, frame_size=frame_size, expert_share=(1.0, 1.0))
-    results = {"labels": len(items), "comparable": sum(p.comparable for _, p in items), "rho": {}}
+    from corerl.analysis.reward_quality import expert_trajectories
+
+    results = {
+        "labels": len(items),
+        "comparable": sum(p.comparable for _, p in items),
+        "rho": {},
+        "test_trajectories": len(expert_trajectories(test)),
+    }
     for kl in kl_weights:
         model = ResidualRewardModel(
             residual_config.members,
