@@ -96,7 +96,7 @@ def run_rrm(
     residual_config: ResidualConfig,
     frame_size: int,
     episodes: int = 20,
-    test_episodes: int = 5,
+    test_episodes: int = 10,
     out: Path | None = None,
 ) -> dict:
     """Learn a residual reward per ``kl_weight`` on the same labels; Spearman rho along expert trajectories."""
