@@ -30,6 +30,10 @@ def test_core_run_folder_holds_programs_labels_curves_summary(tmp_path):
     assert summary["labels"] == 12 and summary["offline_stand_ins"] == ["teacher", "proposer"]
     assert summary["teacher"] == "simulated-vlm-video" and summary["formal_searches"] == 3
     assert float(rows[-1]["residual_return"]) != 0.0
+    from corerl.cli import main
+
+    assert main(["eval", str(run), "--episodes", "1"]) == 0
+    assert (run / "eval_step1000.json").exists()
 
 
 def test_residual_column_is_relabelled_within_the_clip(tmp_path):

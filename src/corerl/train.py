@@ -303,6 +303,9 @@ class Trainer:
         if not path.exists():
             raise CheckpointError(f"no checkpoint to resume at {path}")
         state = torch.load(path, map_location=self.device, weights_only=False)
+        missing = {"step", "sac", "buffer", "plugins"} - set(state)
+        if missing:
+            raise CheckpointError(f"{path} was written by an incompatible version (missing {', '.join(sorted(missing))})")
         self.step, self.episode, self.wall_s = state["step"], state["episode"], state["wall_s"]
         self.eval_history = [tuple(e) for e in state["eval_history"]]
         self.sac.load_state_dict(state["sac"])
@@ -315,7 +318,7 @@ class Trainer:
             plugin.load_state_dict(state["plugins"][name])
         self.initialized = state["initialized"]
         self.success_history = list(state["success_history"])
-        self.eval_progress = list(state["eval_progress"])
+        self.eval_progress = list(state.get("eval_progress", []))  # absent in checkpoints of older versions
 
 
 def steps_to_reach(history: list[tuple[int, float, float]], level: float) -> int | None:
