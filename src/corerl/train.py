@@ -305,7 +305,9 @@ class Trainer:
         state = torch.load(path, map_location=self.device, weights_only=False)
         missing = {"step", "sac", "buffer", "plugins"} - set(state)
         if missing:
-            raise CheckpointError(f"{path} was written by an incompatible version (missing {', '.join(sorted(missing))})")
+            raise CheckpointError(
+                f"{path} was written by an incompatible version (missing {', '.join(sorted(missing))})"
+            )
         self.step, self.episode, self.wall_s = state["step"], state["episode"], state["wall_s"]
         self.eval_history = [tuple(e) for e in state["eval_history"]]
         self.sac.load_state_dict(state["sac"])
