@@ -111,3 +111,40 @@ def test_llm_prompt_carries_reward_info_feedback_and_failures():
     text = later[2]["content"]
     assert "reach: max 0.5000, mean 0.2000, min 0.0000" in text and "task_score: 0.1000" in text
     assert "candidate abc: syntax error line 2" in text
+
+
+class FailingProposer:
+    name = "failing"
+
+    def propose(self, task, best, feedback, k):
+        from corerl.errors import ProviderError
+
+        raise ProviderError("fake-model: gave up after 7 attempts; last: HTTP 503")
+
+
+def test_a_failed_proposer_keeps_the_previous_best_and_reports_why(tmp_path):
+    spec = task_spec("metaworld/sweep-into")
+    search = FormalRewardSearch(spec, FixedProposer([[const(0.3)]]), 1, tmp_path)
+    first = search.search(lambda program: 0.5)
+    search.proposer = FailingProposer()
+    again = search.search(lambda program: 0.5)
+    assert again.id == first.id
+    assert "proposer failed" in search.failures()[0] and "HTTP 503" in search.failures()[0]
+
+
+def test_llm_proposer_falls_back_to_single_calls_when_n_is_rejected(tmp_path):
+    from corerl.config import ProviderConfig
+    from corerl.feedback.client import ChatClient
+    from tests.fake_openai import FakeOpenAI
+
+    server = FakeOpenAI(lambda body: const(0.1))
+    try:
+        server.script.append(("status", 400, {}, {"error": {"message": "n > 1 is not supported"}}))
+        config = ProviderConfig(provider="vllm", base_url=server.url, model="m", backoff_s=0.01, cache="off")
+        proposer = LLMProposer(ChatClient(config, tmp_path / "c.sqlite"))
+        answers = proposer.propose(task_spec("metaworld/hammer"), None, None, 3)
+        assert len(answers) == 3 and all("reward_function" in a for a in answers)
+        assert server.requests[0]["n"] == 3 and [r["n"] for r in server.requests[1:]] == [1, 1, 1]
+        assert all(r["temperature"] >= 0.7 for r in server.requests)
+    finally:
+        server.close()

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.errors import RewardProgramError
+from corerl.errors import ProviderError, RewardProgramError
 from corerl.rewards.program import RewardProgram, SandboxLimits, compile_reward_program
 from corerl.rewards.proposers import PolicyFeedback, RewardProposer
 from corerl.tasks.base import TaskSpec
@@ -106,9 +106,13 @@ class FormalRewardSearch:
     ) -> Candidate:
         """One search: propose, compile, score with ``score`` (F_p or F_c), choose, log. Returns the best."""
         iteration = self.iterations
-        answers = self.proposer.propose(self.spec, self.best.source if self.best else None, feedback, self.k)
         scored: list[tuple[Candidate, RewardProgram]] = []
         round_candidates: list[Candidate] = []
+        try:
+            answers = self.proposer.propose(self.spec, self.best.source if self.best else None, feedback, self.k)
+        except ProviderError as err:  # the previous best stays; the failure is logged and fed back
+            answers = []
+            round_candidates.append(Candidate("proposer", iteration, "", "rejected", f"proposer failed: {err}"))
         for answer in answers:
             candidate, program = self._compile(answer, iteration)
             if program is not None:

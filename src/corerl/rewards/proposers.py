@@ -267,13 +267,22 @@ class LLMProposer:
 
     def propose(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None, k: int) -> list[str]:
         """``k`` raw answers (code is extracted and validated by the caller)."""
+        from corerl.errors import BudgetExceeded, ProviderError
         from corerl.feedback.client import Request
 
         messages = self.messages(task, best, feedback)
-        texts = list(self.client.complete(Request(messages, n=k)).texts)
+        params = {"temperature": max(0.7, self.client.config.temperature)}  # k candidates need diversity
+        try:
+            texts = list(self.client.complete(Request(messages, n=k, params=params)).texts)
+        except BudgetExceeded:
+            raise
+        except ProviderError:  # e.g. a server that rejects n > 1: ask k times instead
+            texts = []
         missing = k - len(texts)
         if missing > 0:
-            params = {"temperature": max(0.7, self.client.config.temperature)}
             more = self.client.complete_many([Request(messages, params={**params, "seed": i}) for i in range(missing)])
             texts += [r.texts[0] for r in more if not isinstance(r, Exception)]
+            errors = [r for r in more if isinstance(r, Exception)]
+            if not texts and errors:
+                raise errors[0]
         return texts[:k]
