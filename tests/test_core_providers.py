@@ -83,6 +83,7 @@ def test_core_with_vlm_teacher_and_llm_proposer(server, tmp_path):
     assert summary["labels"] == 12 and 1 <= len(stage1) <= 12
     assert summary["images_sent"] == 1 + 8 * len(stage1)
     assert summary["tokens"] > 0 and summary["cost_usd"] > 0
+    assert summary["vlm_requests"] + summary["vlm_cache_hits"] == 1 + 2 * 12  # image check + two stages per pair
     assert summary["formal_searches"] == 3 and summary["llm_model"] == "fake-model"
     labels = PreferenceStore(tmp_path / "run" / "preferences.sqlite").items()
     assert all(pref.y == 0.0 and pref.source == "vlm:fake-model" for _, pref in labels)

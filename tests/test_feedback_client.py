@@ -134,6 +134,13 @@ def test_concurrency_limit(server, tmp_path):
     assert server.max_in_flight == 3
 
 
+def test_client_side_rate_limit_spaces_requests(server, tmp_path):
+    client = make_client(server, tmp_path, requests_per_minute=600, concurrency=8, cache="off")  # one per 0.1 s
+    start = time.monotonic()
+    client.complete_many([ask(str(i)) for i in range(6)])
+    assert time.monotonic() - start >= 0.5 and len(server.requests) == 6
+
+
 def test_cache_replay_reproduces_answers_with_zero_requests(server, tmp_path):
     client = make_client(server, tmp_path)
     server.responder = lambda body: f"answer to {body['messages'][0]['content']}"

@@ -93,6 +93,8 @@ class _SharedFeedback:
             **self.store.counts(),
             "failed_queries": self.failed,
             "images_sent": usage.get("images_sent", 0),
+            "vlm_requests": usage.get("requests", 0),
+            "vlm_cache_hits": usage.get("cache_hits", 0),
             "vlm_tokens": usage.get("tokens", 0),
             "vlm_cost_usd": usage.get("cost_usd", 0.0),
         }
