@@ -303,7 +303,7 @@ class Trainer:
         if not path.exists():
             raise CheckpointError(f"no checkpoint to resume at {path}")
         state = torch.load(path, map_location=self.device, weights_only=False)
-        missing = {"step", "sac", "buffer", "plugins"} - set(state)
+        missing = {"step", "sac", "buffer"} - set(state) | (set(self.plugins) - set(state.get("plugins", {})))
         if missing:
             raise CheckpointError(
                 f"{path} was written by an incompatible version (missing {', '.join(sorted(missing))})"
@@ -318,8 +318,8 @@ class Trainer:
         self.eval_task.load_state_dict(state["eval_task"])
         for name, plugin in self.plugins.items():
             plugin.load_state_dict(state["plugins"][name])
-        self.initialized = state["initialized"]
-        self.success_history = list(state["success_history"])
+        self.initialized = state.get("initialized", True)  # checkpoints of older versions: no initial search
+        self.success_history = list(state.get("success_history", []))
         self.eval_progress = list(state.get("eval_progress", []))  # absent in checkpoints of older versions
 
 
