@@ -60,7 +60,9 @@ def provider(server, **extra):
     }
 
 
-def test_core_with_vlm_teacher_and_llm_proposer(server, tmp_path):
+def test_core_with_vlm_teacher_and_llm_proposer(server, tmp_path, monkeypatch):
+    secret = "sk-e2e-secret-4242"
+    monkeypatch.setenv("FAKE_VLM_KEY", secret)
     config = apply_overrides(
         preset("smoke"),
         {
