@@ -237,24 +237,15 @@ def _cmd_report(args: argparse.Namespace) -> None:
 
 
 def _cmd_teacher_stats(args: argparse.Namespace) -> None:
-    import numpy as np
-
     from corerl.analysis.labels import label_stats
-    from corerl.feedback.teachers import make_teacher
-    from corerl.rollouts import collect
-    from corerl.segments import UniformSampler
-    from corerl.tasks import make_task, task_spec
+    from corerl.analysis.standalone import label_rollout_pairs
+    from corerl.tasks import task_spec
 
     spec = task_spec(args.task)
-    teacher_overrides = _dotted(args, "teacher.")
-    config = apply_overrides(TeacherConfig(), teacher_overrides)
-    vlm = config.teacher == "vlm"
-    buffer = collect(args.task, args.episodes, args.seed, sim_states=vlm)
-    teacher = make_teacher(config, args.seed, make_task(args.task, args.seed) if vlm else None, args.out)
-    pairs = UniformSampler(args.segment, np.random.default_rng(args.seed + 1)).sample(buffer, args.pairs)
-    labels = []
-    for k in range(0, len(pairs), args.batch):
-        labels += teacher.label(pairs[k : k + args.batch])
+    config = apply_overrides(TeacherConfig(), _dotted(args, "teacher."))
+    _, teacher, pairs, labels = label_rollout_pairs(
+        args.task, config, args.pairs, args.episodes, args.segment, args.seed, out=args.out, batch=args.batch
+    )
     stats = label_stats(pairs, labels)
     offline = " (offline stand-in)" if teacher.offline else ""
     print(f"{spec.name}  teacher {teacher.name}{offline}  pairs {stats['pairs']}  failed {stats['failed']}")

@@ -18,6 +18,31 @@ from corerl.segments import UniformSampler
 from corerl.tasks import make_task, task_spec
 
 
+def label_rollout_pairs(
+    task: str,
+    teacher_config: TeacherConfig,
+    pairs: int,
+    episodes: int,
+    segment: int,
+    seed: int,
+    frame_size: int | None = None,
+    out: Path | None = None,
+    batch: int = 20,
+):
+    """Rollouts, ``pairs`` uniformly sampled segment pairs and the teacher's answer to each (None = failed).
+
+    Returns ``(buffer, teacher, pairs, labels)``; the pairs are asked ``batch`` at a time, like query sessions.
+    """
+    vlm = teacher_config.teacher == "vlm"
+    buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=vlm)
+    teacher = make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out)
+    sampled = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(buffer, pairs)
+    labels = []
+    for k in range(0, len(sampled), batch):
+        labels += teacher.label(sampled[k : k + batch])
+    return buffer, teacher, sampled, labels
+
+
 def labelled_pairs(
     task: str,
     teacher_config: TeacherConfig,
@@ -29,16 +54,11 @@ def labelled_pairs(
     out: Path | None = None,
     batch: int = 20,
 ):
-    """Rollouts, ``labels`` uniformly sampled pairs and their teacher labels (failed queries dropped)."""
-    vlm = teacher_config.teacher == "vlm"
-    buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=vlm)
-    teacher = make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out)
-    pairs = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(buffer, labels)
-    items = []
-    for k in range(0, len(pairs), batch):
-        chunk = pairs[k : k + batch]
-        items += [(p, lab) for p, lab in zip(chunk, teacher.label(chunk), strict=True) if lab is not None]
-    return buffer, teacher, items
+    """:func:`label_rollout_pairs` with failed queries dropped: ``(buffer, teacher, [(pair, label), ...])``."""
+    buffer, teacher, pairs, answers = label_rollout_pairs(
+        task, teacher_config, labels, episodes, segment, seed, frame_size, out, batch
+    )
+    return buffer, teacher, [(p, lab) for p, lab in zip(pairs, answers, strict=True) if lab is not None]
 
 
 def run_frm(
