@@ -12,7 +12,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 class FakeOpenAI:
     """Serves ``POST /v1/chat/completions``.
 
-    Each request pops the next scripted action (then falls back to ``responder(body) -> text``):
+    Each request pops the next scripted action (then falls back to ``responder(body) -> text``; a list of texts
+    gives one per choice when ``n > 1``):
     ``("reply", text)``, ``("status", code, headers, body)``, ``("slow", seconds, text)``, ``("drop",)``,
     ``("malformed",)``.
     """
@@ -71,14 +72,15 @@ class FakeOpenAI:
                         time.sleep(action[1])
                     text = action[-1] if action[-1] is not None else server.responder(body)
                     n = body.get("n", 1)
+                    texts = (text * n)[:n] if isinstance(text, list) else [text] * n  # a list: one text per choice
                     reply = {
                         "id": "fake",
                         "object": "chat.completion",
                         "created": 0,
                         "model": body["model"],
                         "choices": [
-                            {"index": i, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}
-                            for i in range(n)
+                            {"index": i, "message": {"role": "assistant", "content": t}, "finish_reason": "stop"}
+                            for i, t in enumerate(texts)
                         ],
                         "usage": {"prompt_tokens": 100, "completion_tokens": 20, "total_tokens": 120},
                     }

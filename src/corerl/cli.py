@@ -37,7 +37,7 @@ def _add_config_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = 
         if dataclasses.is_dataclass(default):
             nested.append((f.name, type(default)))
             continue
-        flag = f"--{prefix}{f.name.replace('_', '-')}"
+        flag = f"--{prefix.replace('_', '-')}{f.name.replace('_', '-')}"
         help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
         if isinstance(default, bool):
             parser.add_argument(

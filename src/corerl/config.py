@@ -167,7 +167,7 @@ class ResidualConfig:
     members: int = 3
     """Reward models in the ensemble."""
     architecture: str = "cnn"
-    """cnn (RL-VLM-F's 4-layer CNN, MetaWorld) or resnet18 (deformable tasks)."""
+    """cnn (RL-VLM-F's 4-layer CNN, MetaWorld), resnet18 (deformable tasks) or mlp (PEBBLE's state-action MLP)."""
     kl_weight: float = 5.0
     """alpha: weight of the importance-weight KL term (0 = rrm-no-imp)."""
     lr: float = 3e-4
@@ -180,6 +180,94 @@ class ResidualConfig:
     """Stop a session's training once every member reaches this training accuracy (PEBBLE)."""
     clip: float = 0.5
     """The residual reward is clipped to [-clip, clip] (paper: 0.5)."""
+
+
+@dataclass
+class PretrainConfig:
+    """PEBBLE's unsupervised pre-training (used by CLIP Score, RL-VLM-F, PrefVLM and ERL-VLM, as in the paper)."""
+
+    unsup_steps: int = 9_000
+    """Steps after the random steps during which SAC maximises the k-NN state-entropy reward (MetaWorld: 9000)."""
+    knn_k: int = 5
+    """k of the k-NN state-entropy estimate (PEBBLE: 5)."""
+    normalize: bool = True
+    """Divide the entropy reward by its running standard deviation (PEBBLE does)."""
+    reset_update: int = 100
+    """Gradient steps on the learned reward right after the critic is reset at the end of pre-training."""
+
+
+@dataclass
+class RatingConfig:
+    """ERL-VLM's rating-based reward learning (absolute ratings of single frames)."""
+
+    classes: int = 2
+    """Rating classes: 2 (bad, good; ERL-VLM's MetaWorld setting) or 3 (bad, average, good)."""
+    loss: str = "mae"
+    """mae (ERL-VLM's default) or ce over the class probabilities."""
+    temperature: float = 30.0
+    """Sharpness k of the class logits -k (r - lower)(r - upper)."""
+    class_weights: bool = True
+    """Weight each rating by its class's inverse frequency."""
+    stratified: bool = True
+    """Minibatches keep the label set's class shares."""
+    noise: float = 0.15
+    """Offline rater: standard deviation of the noise added to true progress before it is binned into a rating."""
+
+
+@dataclass
+class SimilarityConfig:
+    """PrefVLM's labeler: a VLM's image-text similarity summed over each segment, then RIME noise filtering."""
+
+    scorer: str = "simulated"
+    """simulated (offline stand-in from true progress) or checkpoint (a local embedding model, see ``checkpoint``)."""
+    checkpoint: str = ""
+    """Local folder of a CLIP-style model (transformers or open_clip layout) for scorer=checkpoint (paper: LIV)."""
+    score_spearman: float = 0.3
+    """Simulated scorer: Spearman rho of the per-frame similarity with true progress."""
+    rime_alpha: float = 0.5
+    """RIME: weight of the running max KL in the trust threshold -ln(x) + alpha x."""
+    rime_beta_init: float = 3.0
+    """RIME: initial weight of the KL variance term of the threshold."""
+    rime_beta_min: float = 1.0
+    """RIME: final weight of the KL variance term."""
+    rime_decay_updates: int = 30
+    """RIME: reward updates over which beta falls linearly from its initial to its final value."""
+    rime_flip_tau: float = 0.001
+    """RIME: labels whose KL exceeds -ln(tau) are flipped for training."""
+    human_finetune: bool = False
+    """PrefVLM's human relabelling and VLM fine-tuning of the filtered labels (needs a person; not implemented)."""
+
+
+@dataclass
+class CodegenConfig:
+    """Eureka and Text2Reward: reward code chosen by short policy trainings, refined over the FRM's searches."""
+
+    candidate_steps: int = 4_750
+    """Env steps of the short SAC training that scores each candidate (task completion, F_c); the paper gives no
+    value, this is CoRe's F_c budget per candidate (19000 / 4)."""
+    feedback: str = "critique"
+    """Text2Reward's feedback between rounds: critique (offline, written from success and progress statistics) or
+    human (the terminal shows the rollout video's path and reads the feedback text)."""
+    clip: float = 1.0
+    """The generated reward is clipped to [-clip, clip] (programs must return values in [-1, 1])."""
+
+
+@dataclass
+class ClipScoreConfig:
+    """CLIP Score (Rocamonde et al.): reward = similarity of the current frame's and the task text's embeddings."""
+
+    checkpoint: str = ""
+    """Local folder of a CLIP model in the transformers layout (no weights can be downloaded)."""
+    baseline_weight: float = 0.0
+    """Goal-baseline regularisation alpha in [0, 1] (0 = plain cosine similarity)."""
+    baseline_text: str = "a robot arm on a table"
+    """The baseline prompt b of the regularisation (the direction g - b is kept with weight alpha)."""
+    image_size: int = 224
+    """Side of the frames rendered for the CLIP image encoder."""
+
+
+def _baseline_rrm(**changes: Any) -> Any:
+    return field(default_factory=lambda: ResidualConfig(**changes))
 
 
 @dataclass
@@ -230,7 +318,38 @@ class TrainConfig:
     """Formal Reward Module (methods with a formal reward)."""
     rrm: ResidualConfig = field(default_factory=ResidualConfig)
     """Residual Reward Module (methods with a residual reward)."""
+    pebble: PretrainConfig = field(default_factory=PretrainConfig)
+    """Unsupervised pre-training of the VLM-feedback baselines."""
+    rlvlmf: ResidualConfig = _baseline_rrm(
+        segment=1, kl_weight=0.0, max_feedback=5_000, queries_per_session=40, batch_size=64, clip=1.0
+    )
+    """RL-VLM-F's reward learning: single-frame pairs, 40 per session every 4000 steps, 5.0K labels (Table 3)."""
+    erlvlm: ResidualConfig = _baseline_rrm(
+        segment=1, kl_weight=0.0, max_feedback=4_900, queries_per_session=50, query_every=5_000, batch_size=64, clip=1.0
+    )
+    """ERL-VLM's reward learning: single-frame ratings, 50 per session every 5000 steps, 4.9K labels (Table 3)."""
+    rating: RatingConfig = field(default_factory=RatingConfig)
+    """ERL-VLM's rating loss and offline rater."""
+    prefvlm: ResidualConfig = _baseline_rrm(
+        segment=50,
+        kl_weight=0.0,
+        max_feedback=21_000,
+        queries_per_session=215,
+        query_every=5_000,
+        architecture="mlp",
+        batch_size=128,
+        clip=1.0,
+    )
+    """PrefVLM's reward learning: 50-step segments, a state MLP (PEBBLE), 21.0K labels / 2.1M images (Table 3)."""
+    similarity: SimilarityConfig = field(default_factory=SimilarityConfig)
+    """PrefVLM's similarity labeler and RIME filter."""
+    codegen: CodegenConfig = field(default_factory=CodegenConfig)
+    """Eureka / Text2Reward settings (their proposer and searches are ``frm``'s)."""
+    clip_score: ClipScoreConfig = field(default_factory=ClipScoreConfig)
+    """CLIP Score settings."""
 
+
+_RESNET = {"architecture": "resnet18", "batch_size": 8}
 
 PRESETS: dict[str, dict[str, Any]] = {
     "metaworld": {},
@@ -241,6 +360,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         "checkpoint_every": 10_000,
         "frm": {"init_steps": 4_000, "update_every": 7_500, "searches": 5},
         "rrm": {"query_every": 2_000, "max_feedback": 200},
+        "pebble": {"unsup_steps": 2_000},
+        "rlvlmf": {"query_every": 2_000, "max_feedback": 600},
+        "erlvlm": {"query_every": 2_500, "max_feedback": 550},
+        "prefvlm": {"query_every": 2_500, "max_feedback": 2_400},
+        "codegen": {"candidate_steps": 500},
     },
     "cloth": {
         "steps": 15_000,
@@ -255,6 +379,10 @@ PRESETS: dict[str, dict[str, Any]] = {
             "architecture": "resnet18",
             "batch_size": 8,
         },
+        "pebble": {"unsup_steps": 250},
+        "rlvlmf": {"query_every": 1_000, "queries_per_session": 50, "max_feedback": 500, **_RESNET},
+        "erlvlm": {"query_every": 1_000, "queries_per_session": 50, "max_feedback": 750, **_RESNET},
+        "prefvlm": {"query_every": 1_000, "queries_per_session": 120, "max_feedback": 1_790, "segment": 3},
     },
     "rope-water": {
         "steps": 100_000,
@@ -267,6 +395,9 @@ PRESETS: dict[str, dict[str, Any]] = {
             "architecture": "resnet18",
             "batch_size": 8,
         },
+        "rlvlmf": {"query_every": 5_000, "queries_per_session": 100, "max_feedback": 2_000, **_RESNET},
+        "erlvlm": {"query_every": 5_000, "queries_per_session": 50, "max_feedback": 900, **_RESNET},
+        "prefvlm": {"query_every": 5_000, "queries_per_session": 216, "max_feedback": 4_100},
     },
     "smoke": {
         "steps": 1_000,
@@ -281,10 +412,20 @@ PRESETS: dict[str, dict[str, Any]] = {
         "sac": {"hidden_units": 32, "batch_size": 64},
         "frm": {"init_steps": 400, "update_every": 500, "searches": 3, "candidates": 2, "init_eval_episodes": 1},
         "rrm": {"query_every": 250, "queries_per_session": 4, "max_feedback": 12, "segment": 10, "max_epochs": 2},
+        "pebble": {"unsup_steps": 200, "reset_update": 5},
+        "rlvlmf": {"query_every": 250, "queries_per_session": 4, "max_feedback": 12, "max_epochs": 2},
+        "erlvlm": {"query_every": 250, "queries_per_session": 6, "max_feedback": 18, "max_epochs": 2},
+        "prefvlm": {"query_every": 250, "queries_per_session": 8, "max_feedback": 24, "segment": 10, "max_epochs": 2},
+        "codegen": {"candidate_steps": 200},
+        "clip_score": {"image_size": 32},
     },
 }
 """Named settings applied on top of the defaults: ``metaworld`` (paper tables), ``cloth`` and ``rope-water`` (paper
-tables for the deformable tasks), ``quick`` (a 2-core laptop budget: the README's main job), ``smoke`` (tests)."""
+tables for the deformable tasks), ``quick`` (a 2-core laptop budget: the README's main job), ``smoke`` (tests).
+
+The baselines' label budgets are the paper's Table 3 (labels and images per task family) with the query schedules of
+their public code (RL-VLM-F: 40 per 4000 steps; ERL-VLM: 50 per 5000; PrefVLM: PEBBLE's 5000-step interval);
+``quick`` keeps their per-session counts and halves the intervals, as it does for CoRe."""
 
 
 @cache
@@ -349,13 +490,20 @@ def validate(config: Any) -> Any:
     choices = {
         ("TeacherConfig", "teacher"): ("simulated", "scripted", "vlm"),
         ("FormalConfig", "proposer"): ("offline", "llm"),
-        ("ResidualConfig", "architecture"): ("cnn", "resnet18"),
+        ("ResidualConfig", "architecture"): ("cnn", "resnet18", "mlp"),
+        ("RatingConfig", "loss"): ("mae", "ce"),
+        ("SimilarityConfig", "scorer"): ("simulated", "checkpoint"),
+        ("CodegenConfig", "feedback"): ("critique", "human"),
         ("ProviderConfig", "provider"): ("openai", "gemini", "vllm", "sglang", "ollama", "llamacpp"),
         ("ProviderConfig", "cache"): ("use", "replay", "off"),
     }
     for (cls, name), valid in choices.items():
         if type(config).__name__ == cls and getattr(config, name) not in valid:
             raise ConfigError(f"unknown {name} {getattr(config, name)!r}; valid: {', '.join(valid)}")
+    if isinstance(config, RatingConfig) and config.classes not in (2, 3):
+        raise ConfigError(f"rating classes must be 2 or 3, got {config.classes}")
+    if isinstance(config, PretrainConfig) and (config.unsup_steps < 0 or config.knn_k <= 0):
+        raise ConfigError("pebble.unsup_steps must be >= 0 and pebble.knn_k > 0")
     if isinstance(config, TrainConfig) and config.random_steps < 0:
         raise ConfigError(f"random_steps must be >= 0, got {config.random_steps}")
     return config

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,7 +21,7 @@ from corerl.methods.base import Hook, Method
 from corerl.preferences import PreferenceStore
 from corerl.rewards.formal import FormalRewardSearch, fp_scorer, policy_feedback, targets
 from corerl.rewards.program import RewardProgram, SandboxLimits
-from corerl.rewards.proposers import PROPOSERS, LLMProposer, OfflineProposer
+from corerl.rewards.proposers import PROPOSERS, LLMProposer, OfflineProposer, PolicyFeedback
 from corerl.segments import UniformSampler
 
 if TYPE_CHECKING:
@@ -45,14 +46,18 @@ def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], c
 class _SharedFeedback:
     """The run's one preference store, teacher and sampler, shared by the FRM and the RRM of a method."""
 
-    def __init__(self, trainer: Trainer) -> None:
+    def __init__(self, trainer: Trainer, segment: int | None = None, teacher=None, images_per_query: int = 0) -> None:
         from corerl.feedback.teachers import make_teacher
 
         cfg = trainer.config
         self.store = PreferenceStore(trainer.run_dir / "preferences.sqlite")
-        task = trainer.render_task if cfg.teacher.teacher == "vlm" else None
-        self.teacher = make_teacher(cfg.teacher, cfg.seed + 17, task, trainer.run_dir)
-        self.sampler = UniformSampler(cfg.rrm.segment, np.random.default_rng(cfg.seed + 23))
+        if teacher is None:
+            task = trainer.render_task if cfg.teacher.teacher == "vlm" else None
+            teacher = make_teacher(cfg.teacher, cfg.seed + 17, task, trainer.run_dir)
+            images_per_query = 2 * cfg.teacher.frames_per_clip
+        self.teacher = teacher
+        self.images_per_query = images_per_query  # what the labeler is shown per query (paper Table 3's images)
+        self.sampler = UniformSampler(segment or cfg.rrm.segment, np.random.default_rng(cfg.seed + 23))
         self.failed = 0
         self.collected = 0  # labels this run's sessions obtained (new or found in the store): the budget's count
 
@@ -93,6 +98,7 @@ class _SharedFeedback:
             **self.store.counts(),
             "failed_queries": self.failed,
             "images_sent": usage.get("images_sent", 0),
+            "images_queried": len(self.store) * self.images_per_query,
             "vlm_requests": usage.get("requests", 0),
             "vlm_cache_hits": usage.get("cache_hits", 0),
             "vlm_tokens": usage.get("tokens", 0),
@@ -100,28 +106,50 @@ class _SharedFeedback:
         }
 
 
-def shared_feedback(trainer: Trainer) -> _SharedFeedback:
-    """The trainer's preference store/teacher/sampler, created on first use."""
+def shared_feedback(trainer: Trainer, **kwargs) -> _SharedFeedback:
+    """The trainer's preference store/teacher/sampler, created on first use (``kwargs`` as :class:`_SharedFeedback`)."""
     if "feedback" not in trainer.plugins:
-        trainer.plugins["feedback"] = _SharedFeedback(trainer)
+        trainer.plugins["feedback"] = _SharedFeedback(trainer, **kwargs)
     return trainer.plugins["feedback"]
 
 
 class FormalRewardModule:
     """FRM in training: the initial F_c search, F_p searches every M steps, the clipped ``formal`` column.
 
+    The code-generating baselines are this module too: Eureka and Text2Reward run ``fc_iterations`` task-completion
+    searches before training, each refined by a ``reflection`` on the best candidate's short training, and no
+    preference searches.
+
     Args:
         trainer: The run.
         refinements: Preference searches after the initial one (paper: searches - 1 = 4; FRM^i ablations: i).
+        style: Prompt style of an LLM proposer (``core``, ``eureka``, ``text2reward``).
+        fc_iterations: Task-completion searches before training (CoRe: 1).
+        candidate_steps: Env steps of each candidate's short training (None = ``init_steps / candidates``).
+        reflection: ``fn(trainer, program, child_trainer) -> PolicyFeedback`` for the next F_c search
+            (None = per-component statistics of the child's last episodes, Eureka's reward reflection).
+        clip: The formal reward is clipped to [-clip, clip] (None = ``frm.clip``).
     """
 
-    def __init__(self, trainer: Trainer, refinements: int | None = None) -> None:
+    def __init__(
+        self,
+        trainer: Trainer,
+        refinements: int | None = None,
+        style: str = "core",
+        fc_iterations: int = 1,
+        candidate_steps: int | None = None,
+        reflection=None,
+        clip: float | None = None,
+    ) -> None:
         cfg = trainer.config.frm
         if cfg.proposer not in PROPOSERS:
             raise ConfigError(f"unknown proposer {cfg.proposer!r}; valid proposers: {', '.join(PROPOSERS)}")
         self.trainer = trainer
         self.cfg = cfg
         self.refinements = cfg.searches - 1 if refinements is None else refinements
+        self.fc_iterations = fc_iterations
+        self.candidate_steps = candidate_steps
+        self.reflection = reflection or statistics_reflection
         self.client = None
         if cfg.proposer == "llm":
             from corerl.feedback.client import ChatClient
@@ -129,13 +157,13 @@ class FormalRewardModule:
             self.client = ChatClient(
                 cfg.provider, trainer.run_dir / "query_cache.sqlite", trainer.run_dir / "formal" / "requests.jsonl"
             )
-            proposer = LLMProposer(self.client)
+            proposer = LLMProposer(self.client, style)
         else:
             proposer = OfflineProposer(trainer.config.seed + 31)
         limits = SandboxLimits(cpu_s=cfg.cpu_s, wall_s=cfg.cpu_s * 1.5 + 5, memory_mb=cfg.memory_mb)
         self.search = FormalRewardSearch(trainer.spec, proposer, cfg.candidates, trainer.run_dir / "formal", limits)
         self._program: list[RewardProgram | None] = [None]
-        trainer.reward_sources["formal"] = _program_source(trainer, self._program, cfg.clip)
+        trainer.reward_sources["formal"] = _program_source(trainer, self._program, cfg.clip if clip is None else clip)
         trainer.plugins["formal"] = self
         self.init_steps_used = 0
 
@@ -149,28 +177,39 @@ class FormalRewardModule:
         """Initial formal reward by task completion (F_c): each candidate trains a fresh SAC briefly."""
         if self.search.best is not None:
             return
-        if self.cfg.init_steps <= 0:  # no budget: the first valid candidate
+        if self.cfg.init_steps <= 0 and self.candidate_steps is None:  # no budget: the first valid candidate
             self.search.search(lambda program: 0.0, score_name="fc")
             self._program[0] = self.search.best_program
             return
-        per_candidate = max(1, self.cfg.init_steps // self.cfg.candidates)
-        counter = [0]
+        per_candidate = self.candidate_steps or max(1, self.cfg.init_steps // self.cfg.candidates)
+        scores: dict[str, float] = {}  # program id -> F_c
+        children: dict[str, Trainer] = {}  # the short trainings of this search (and the incumbent's)
 
         def completion(program: RewardProgram) -> float:
-            counter[0] += 1
-            success, progress = task_completion(self.trainer, program, per_candidate, counter[0])
+            if program.id in scores:  # the incumbent of an earlier search keeps its score (no retraining)
+                return scores[program.id]
+            success, progress, child = task_completion(self.trainer, program, per_candidate, len(scores) + 1)
             self.init_steps_used += per_candidate
-            return success + 1e-3 * progress  # ties in success (common in a short run) go to more progress
+            scores[program.id] = success + 1e-3 * progress  # ties in success (common in short runs): more progress
+            children[program.id] = child
+            return scores[program.id]
 
-        best = self.search.search(completion, score_name="fc")
+        feedback = None
+        for iteration in range(self.fc_iterations):
+            best = self.search.search(completion, feedback, score_name="fc")
+            self.trainer.log.scalars(iteration, {"formal/fc": best.fc or 0.0})
+            for stale in [k for k in children if k != best.id]:
+                del children[stale]
+            if iteration + 1 < self.fc_iterations:
+                reflection = self.reflection(self.trainer, self.search.best_program, children[best.id])
+                feedback = replace(reflection, failures=self.search.failures())
         self._program[0] = self.search.best_program
-        self.trainer.log.scalars(0, {"formal/fc": best.fc or 0.0})
 
     def _refine(self, trainer: Trainer, step: int) -> dict[str, float]:
         if self.search.iterations > self.refinements:
             return {}
         feedback_store = shared_feedback(trainer)
-        items = feedback_store.store.items()
+        items = feedback_store.store.items(upto=step)
         if not items:
             return {}
         recent = trainer.recent_indices(self.cfg.feedback_episodes)
@@ -217,8 +256,23 @@ class FormalRewardModule:
         return out
 
 
-def task_completion(trainer: Trainer, program: RewardProgram, steps: int, index: int) -> tuple[float, float]:
-    """F_c: train a fresh SAC on ``program`` (clipped) for ``steps`` steps; (eval success, eval progress)."""
+def statistics_reflection(trainer: Trainer, program: RewardProgram, child: Trainer) -> PolicyFeedback:
+    """Eureka-style reward reflection: per-component (max, mean, min) and the success of the child's training."""
+    episodes = trainer.config.frm.feedback_episodes
+    recent = child.recent_indices(episodes)
+    return policy_feedback(
+        program,
+        trainer.spec,
+        child.buffer.next_obs[recent].cpu().numpy(),
+        child.buffer.action[recent].cpu().numpy(),
+        child.eval_history[-1][1] if child.eval_history else 0.0,
+        episodes,
+        [],
+    )
+
+
+def task_completion(trainer: Trainer, program: RewardProgram, steps: int, index: int) -> tuple[float, float, Trainer]:
+    """F_c: train a fresh SAC on ``program`` (clipped) for ``steps`` steps; (eval success, eval progress, the run)."""
     from corerl.train import Trainer as _Trainer
 
     cfg = trainer.config
@@ -239,27 +293,46 @@ def task_completion(trainer: Trainer, program: RewardProgram, steps: int, index:
     ref = [program]
     run.reward_sources["formal"] = _program_source(run, ref, cfg.frm.clip)
     summary = run.run()
-    return float(summary["final_eval_success"]), float(run.last_eval_progress)
+    return float(summary["final_eval_success"]), float(run.last_eval_progress), run
 
 
 class ResidualRewardModule:
     """RRM in training: every N steps a query session, reward learning on the store, relabel of ``residual``.
 
+    The baselines that learn a reward from pairwise labels (RL-VLM-F, PrefVLM) are this module with their own
+    settings, labeler and first query step.
+
     Args:
         trainer: The run.
         kl_weight: alpha (None = the config's; 0 for ``rrm-no-imp``).
         train: Whether to learn the residual reward (False: only collect labels, e.g. for F_p in ``frm``).
+        clip: The reward is clipped to [-clip, clip] (None = the config's).
+        config: Reward-learning settings (None = ``trainer.config.rrm``).
+        teacher: The labeler and the images it is shown per query (None = the run's teacher, video level).
+        first_query: Step of the first session (None = N; PEBBLE methods: the end of pre-training).
+        label_filter: Passed to :class:`~corerl.rewards.residual.ResidualRewardModel` (RIME for PrefVLM).
     """
 
     def __init__(
-        self, trainer: Trainer, kl_weight: float | None = None, train: bool = True, clip: float | None = None
+        self,
+        trainer: Trainer,
+        kl_weight: float | None = None,
+        train: bool = True,
+        clip: float | None = None,
+        config=None,
+        teacher: tuple | None = None,
+        first_query: int | None = None,
+        label_filter=None,
     ) -> None:
         from corerl.rewards.residual import ResidualRewardModel
 
-        cfg = trainer.config.rrm
+        cfg = config or trainer.config.rrm
         self.trainer, self.cfg, self.train = trainer, cfg, train
-        self.feedback = shared_feedback(trainer)
+        labeler, images = teacher if teacher is not None else (None, 0)
+        self.feedback = shared_feedback(trainer, segment=cfg.segment, teacher=labeler, images_per_query=images)
         self.clip = cfg.clip if clip is None else clip
+        self.first_query = first_query or cfg.query_every
+        self.label_filter = label_filter
         self.model = None
         if train:
             self.model = ResidualRewardModel(
@@ -273,6 +346,8 @@ class ResidualRewardModule:
                 cfg.early_stop_accuracy,
                 trainer.device,
                 trainer.config.seed + 41,
+                input_dim=trainer.spec.observation_dim + trainer.spec.action_dim,
+                label_filter=label_filter,
             )
             trainer.reward_sources["residual"] = self._source
         trainer.plugins["residual"] = self
@@ -281,12 +356,16 @@ class ResidualRewardModule:
     def _source(self, idx: np.ndarray) -> np.ndarray:
         if self.model is None or self.model.updates == 0:
             return np.zeros(len(idx))
-        frames = self.trainer.buffer.frames[torch.as_tensor(idx, device=self.trainer.device)]
-        return self.model.reward(frames).clamp_(-self.clip, self.clip).cpu().numpy()
+        return (
+            self.model.reward(model_inputs(self.trainer, idx, self.cfg.architecture))
+            .clamp_(-self.clip, self.clip)
+            .cpu()
+            .numpy()
+        )
 
     def hooks(self) -> list[Hook]:
         """Query + reward learning + relabel every N steps until the feedback budget is spent."""
-        return [Hook("residual", self.cfg.query_every, self.cfg.query_every, self._session)]
+        return [Hook("residual", self.cfg.query_every, self.first_query, self._session)]
 
     def _session(self, trainer: Trainer, step: int) -> dict[str, float]:
         store = self.feedback.store
@@ -296,20 +375,146 @@ class ResidualRewardModule:
         metrics = self.feedback.query(trainer, min(self.cfg.queries_per_session, left))
         self.sessions += 1
         if self.model is not None:
-            metrics.update({f"reward_{k}": v for k, v in self.model.train(store.items()).items()})
+            metrics.update({f"reward_{k}": v for k, v in self.model.train(store.items(upto=step)).items()})
             trainer.relabel("residual")
         return metrics
 
     def state_dict(self) -> dict:
-        return {"model": None if self.model is None else self.model.state_dict(), "sessions": self.sessions}
+        state = {"model": None if self.model is None else self.model.state_dict(), "sessions": self.sessions}
+        if self.label_filter is not None:
+            state["label_filter"] = self.label_filter.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         if self.model is not None:
             self.model.load_state_dict(state["model"])
         self.sessions = state["sessions"]
+        if self.label_filter is not None:
+            self.label_filter.load_state_dict(state["label_filter"])
 
     def summary(self) -> dict:
-        return {"query_sessions": self.sessions, **({"kl_weight": self.model.kl_weight} if self.model else {})}
+        out = {"query_sessions": self.sessions, **({"kl_weight": self.model.kl_weight} if self.model else {})}
+        if self.model is not None and self.model.filter_stats:
+            out.update({f"filter_{k}": v for k, v in self.model.filter_stats.items()})
+        return out
+
+
+def model_inputs(trainer: Trainer, idx: np.ndarray, architecture: str) -> torch.Tensor:
+    """What a reward model reads for buffer rows ``idx``: frames, or (next observation, action) rows for ``mlp``."""
+    buf = trainer.buffer
+    rows = torch.as_tensor(idx, device=trainer.device)
+    if architecture == "mlp":
+        return torch.cat([buf.next_obs[rows], buf.action[rows]], dim=-1)
+    return buf.frames[rows]
+
+
+class RatingRewardModule:
+    """ERL-VLM in training: every N steps a rating session on single frames, rating-loss training, relabel.
+
+    Args:
+        trainer: The run (``config.erlvlm`` for the schedule and model, ``config.rating`` for the loss).
+        rater: The labeler (``rate(segments[, query_ids])``) and the images it is shown per rating.
+        first_query: Step of the first session (the end of PEBBLE pre-training).
+    """
+
+    def __init__(self, trainer: Trainer, rater, first_query: int) -> None:
+        from corerl.preferences import RatingStore
+        from corerl.rewards.rating import RatingRewardModel
+
+        cfg, rating = trainer.config.erlvlm, trainer.config.rating
+        self.trainer, self.cfg, self.rating = trainer, cfg, rating
+        self.rater = rater
+        self.store = RatingStore(trainer.run_dir / "preferences.sqlite")
+        self.sampler = UniformSampler(cfg.segment, np.random.default_rng(trainer.config.seed + 23))
+        self.first_query = max(first_query, 1)
+        self.model = RatingRewardModel(
+            rating.classes,
+            rating.loss,
+            rating.temperature,
+            rating.class_weights,
+            rating.stratified,
+            members=cfg.members,
+            frame_size=trainer.config.frame_size,
+            architecture=cfg.architecture,
+            lr=cfg.lr,
+            batch_size=cfg.batch_size,
+            max_epochs=cfg.max_epochs,
+            early_stop_accuracy=cfg.early_stop_accuracy,
+            device=trainer.device,
+            seed=trainer.config.seed + 41,
+            input_dim=trainer.spec.observation_dim + trainer.spec.action_dim,
+        )
+        self.sessions, self.failed, self.collected = 0, 0, 0
+        trainer.reward_sources["residual"] = self._source
+        trainer.plugins["feedback"] = self
+
+    def _source(self, idx: np.ndarray) -> np.ndarray:
+        if self.model.updates == 0:
+            return np.zeros(len(idx))
+        inputs = model_inputs(self.trainer, idx, self.cfg.architecture)
+        return self.model.reward(inputs).clamp_(-self.cfg.clip, self.cfg.clip).cpu().numpy()
+
+    def hooks(self) -> list[Hook]:
+        """Rating session + training + relabel every N steps until the budget is spent."""
+        return [Hook("rating", self.cfg.query_every, self.first_query, self._session)]
+
+    def _session(self, trainer: Trainer, step: int) -> dict[str, float]:
+        left = self.cfg.max_feedback - self.collected
+        if left <= 0:
+            return {}
+        queries = self.sampler.sample_segments(trainer.buffer, min(self.cfg.queries_per_session, left))
+        new = [(seg, qid) for seg, qid in queries if qid not in self.store]
+        if new:
+            segments, ids = [seg for seg, _ in new], [qid for _, qid in new]
+            ratings = self.rater.rate(segments, ids)
+        else:
+            ratings = []
+        for (segment, qid), rating in zip(new, ratings, strict=True):
+            if rating is None:
+                self.failed += 1
+            else:
+                self.store.add(qid, segment, rating, self.rater.name, step)
+        self.collected += len(queries) - len(new) + sum(r is not None for r in ratings)
+        self.sessions += 1
+        metrics = {"labels": float(len(self.store)), "failed": float(self.failed)}
+        metrics.update({f"reward_{k}": v for k, v in self.model.train(self.store.items(upto=step)).items()})
+        trainer.relabel("residual")
+        return metrics
+
+    def __len__(self) -> int:
+        return len(self.store)
+
+    def state_dict(self) -> dict:
+        return {
+            "model": self.model.state_dict(),
+            "rng": self.sampler.rng.bit_generator.state,
+            "sessions": self.sessions,
+            "failed": self.failed,
+            "collected": self.collected,
+            "rater": self.rater.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.sampler.rng.bit_generator.state = state["rng"]
+        self.sessions, self.failed, self.collected = state["sessions"], state["failed"], state["collected"]
+        self.rater.load_state_dict(state["rater"])
+
+    def summary(self) -> dict:
+        usage = self.rater.usage()
+        return {
+            "teacher": self.rater.name,
+            "teacher_offline": self.rater.offline,
+            **self.store.counts(self.rating.classes),
+            "failed_queries": self.failed,
+            "query_sessions": self.sessions,
+            "images_sent": usage.get("images_sent", 0),
+            "images_queried": len(self.store),
+            "vlm_requests": usage.get("requests", 0),
+            "vlm_cache_hits": usage.get("cache_hits", 0),
+            "vlm_tokens": usage.get("tokens", 0),
+            "vlm_cost_usd": usage.get("cost_usd", 0.0),
+        }
 
 
 def plugin_summaries(trainer: Trainer) -> dict:

@@ -70,7 +70,7 @@ class PreferenceStore:
             "CREATE TABLE IF NOT EXISTS labels (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
             "y REAL, source TEXT, w0 BLOB, w1 BLOB, scores TEXT, first BLOB, second BLOB, step INTEGER)"
         )
-        self._cache: list[tuple[SegmentPair, Preference]] | None = None
+        self._cache: list[tuple[SegmentPair, Preference, int]] | None = None
 
     def __len__(self) -> int:
         return self._db.execute("SELECT COUNT(*) FROM labels").fetchone()[0]
@@ -97,7 +97,7 @@ class PreferenceStore:
             ),
         )
         if self._cache is not None:
-            self._cache.append((pair, preference))
+            self._cache.append((pair, preference, step))
 
     def get(self, query_id: str) -> Preference | None:
         """The stored label of ``query_id``, if any."""
@@ -115,14 +115,18 @@ class PreferenceStore:
             None if scores is None else (tuple(scores[0]), tuple(scores[1])),
         )
 
-    def items(self) -> list[tuple[SegmentPair, Preference]]:
-        """All labelled pairs in arrival order (loaded once, then kept in memory)."""
+    def items(self, upto: int | None = None) -> list[tuple[SegmentPair, Preference]]:
+        """Labelled pairs in arrival order (loaded once, then kept in memory).
+
+        ``upto``: only labels obtained at training steps <= upto (a resumed run that replays a session must not
+        train on labels its killed predecessor obtained later).
+        """
         if self._cache is None:
             rows = self._db.execute(
-                "SELECT query_id, y, w0, w1, source, scores, first, second FROM labels ORDER BY seq"
+                "SELECT query_id, y, w0, w1, source, scores, first, second, step FROM labels ORDER BY seq"
             ).fetchall()
             self._cache = []
-            for qid, y, w0, w1, source, scores, first, second in rows:
+            for qid, y, w0, w1, source, scores, first, second, step in rows:
                 scores = json.loads(scores)
                 pref = Preference(
                     y,
@@ -131,14 +135,64 @@ class PreferenceStore:
                     source,
                     None if scores is None else (tuple(scores[0]), tuple(scores[1])),
                 )
-                self._cache.append((SegmentPair(_unpack(first), _unpack(second), qid), pref))
-        return list(self._cache)
+                self._cache.append((SegmentPair(_unpack(first), _unpack(second), qid), pref, step))
+        return [(pair, pref) for pair, pref, step in self._cache if upto is None or step <= upto]
 
     def counts(self) -> dict[str, int]:
         """Labels by kind: total, comparable, no_preference."""
         total = len(self)
         no_pref = self._db.execute("SELECT COUNT(*) FROM labels WHERE y = 0.5").fetchone()[0]
         return {"labels": total, "comparable": total - no_pref, "no_preference": no_pref}
+
+    def close(self) -> None:
+        """Close the database."""
+        self._db.close()
+
+
+class RatingStore:
+    """Append-only store of absolute ratings of single segments (ERL-VLM), persisted as they arrive.
+
+    Args:
+        path: sqlite file (created; may be the preference store's file, the tables differ).
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute(
+            "CREATE TABLE IF NOT EXISTS ratings (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
+            "rating INTEGER, source TEXT, segment BLOB, step INTEGER)"
+        )
+        self._cache: list[tuple[Segment, int, int]] | None = None
+
+    def __len__(self) -> int:
+        return self._db.execute("SELECT COUNT(*) FROM ratings").fetchone()[0]
+
+    def __contains__(self, query_id: str) -> bool:
+        return self._db.execute("SELECT 1 FROM ratings WHERE query_id = ?", (query_id,)).fetchone() is not None
+
+    def add(self, query_id: str, segment: Segment, rating: int, source: str, step: int = 0) -> None:
+        """Persist one rating (committed before this returns)."""
+        self._db.execute(
+            "INSERT INTO ratings (query_id, rating, source, segment, step) VALUES (?,?,?,?,?)",
+            (query_id, int(rating), source, _pack(segment), step),
+        )
+        if self._cache is not None:
+            self._cache.append((segment, int(rating), step))
+
+    def items(self, upto: int | None = None) -> list[tuple[Segment, int]]:
+        """``(segment, rating)`` in arrival order; ``upto`` as :meth:`PreferenceStore.items`."""
+        if self._cache is None:
+            rows = self._db.execute("SELECT segment, rating, step FROM ratings ORDER BY seq").fetchall()
+            self._cache = [(_unpack(blob), int(rating), int(step)) for blob, rating, step in rows]
+        return [(seg, rating) for seg, rating, step in self._cache if upto is None or step <= upto]
+
+    def counts(self, classes: int) -> dict[str, int]:
+        """Ratings in all and per class."""
+        per = dict(self._db.execute("SELECT rating, COUNT(*) FROM ratings GROUP BY rating").fetchall())
+        return {"labels": len(self), **{f"rating_{c}": int(per.get(c, 0)) for c in range(classes)}}
 
     def close(self) -> None:
         """Close the database."""

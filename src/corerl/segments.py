@@ -74,3 +74,11 @@ class UniformSampler:
                 )
             )
         return pairs
+
+    def sample_segments(self, buffer: ReplayBuffer, count: int) -> list[tuple[Segment, str]]:
+        """``count`` single segments with fresh query ids (for absolute ratings)."""
+        starts = valid_starts(buffer, self.length)
+        if len(starts) == 0:
+            raise ValueError(f"the buffer holds no segment of {self.length} steps yet")
+        picks = self.rng.choice(starts, size=count, replace=len(starts) < count)
+        return [(segment_at(buffer, int(s), self.length), uuid.UUID(bytes=self.rng.bytes(16)).hex) for s in picks]

@@ -48,7 +48,8 @@ class Trainer:
         self.sac = SAC(self.spec.observation_dim, self.spec.action_dim, config.sac, self.device, self.generator)
         reward_names = tuple(dict.fromkeys((*self.spec.env_reward_names, *self.method.reward_weights)))
         needs_frames = self.method.needs_frames
-        sim_dim = len(self.task.sim_state()) if needs_frames else None
+        needs_sim = needs_frames if self.method.needs_sim_states is None else self.method.needs_sim_states
+        sim_dim = len(self.task.sim_state()) if needs_sim else None
         self.buffer = ReplayBuffer(
             min(config.buffer_capacity, config.steps),
             self.spec.observation_dim,
@@ -64,6 +65,7 @@ class Trainer:
         )
         self.reward_sources: dict = {}  # component -> fn(indices) -> rewards, for new transitions and relabels
         self.plugins: dict = {}  # reward modules etc.: state_dict/load_state_dict/summary, optional before_training
+        self.batch_reward = None  # optional fn(batch, step) -> reward [B] or None, replacing the stored reward
         self._render_task = None
         self.success_history: list[bool] = []
         self.initialized = False
@@ -161,7 +163,7 @@ class Trainer:
                 )
                 pending += 1
                 episode_ends = result.terminated or result.truncated or self.step + 1 >= cfg.steps
-                hook_due = any((self.step + 1) >= h.start and (self.step + 1) % h.every == 0 for h in self.hooks)
+                hook_due = any(h.due(self.step + 1) for h in self.hooks)
                 if pending and (pending >= cfg.reward_batch or episode_ends or hook_due or not sources):
                     if sources:  # formal/residual of the new transitions from the current models, in one batch
                         idx = (self.buffer.pos - pending + np.arange(pending)) % self.buffer.capacity
@@ -180,12 +182,16 @@ class Trainer:
 
                 if self.step > cfg.random_steps:
                     batch = self.buffer.sample(cfg.sac.batch_size, self.reward_weights, exclude_newest=pending)
+                    if self.batch_reward is not None:  # e.g. PEBBLE's entropy reward while pre-training
+                        replaced = self.batch_reward(batch, self.step)
+                        if replaced is not None:
+                            batch = batch._replace(reward=replaced)
                     out = self.sac.update(batch)
                     for key, value in out.items():
                         metrics[key] = metrics[key] + value if key in metrics else value
                     updates_since_row += 1
                 for hook in self.hooks:
-                    if self.step >= hook.start and self.step % hook.every == 0:
+                    if hook.due(self.step):
                         self.log.scalars(
                             self.step, {f"{hook.name}/{k}": v for k, v in hook.run(self, self.step).items()}
                         )
@@ -358,6 +364,7 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
     summary["images_sent"] = extra.get("images_sent", 0)
     summary["tokens"] = extra.get("vlm_tokens", 0) + extra.get("llm_tokens", 0)
     summary["cost_usd"] = round(extra.get("vlm_cost_usd", 0.0) + extra.get("llm_cost_usd", 0.0), 6)
+    summary["env_steps_total"] = trainer.step + extra.get("formal_init_steps", 0)  # policy + candidate trainings
     summary["offline_stand_ins"] = [
         name for name, flag in (("teacher", "teacher_offline"), ("proposer", "proposer_offline")) if extra.get(flag)
     ]

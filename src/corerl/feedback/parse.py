@@ -78,3 +78,46 @@ def parse_video_preference(text: str) -> VideoPreference:
             detail = f" ({'; '.join(problems)})" if problems else ""
             raise ParseError(f"no per-frame completion scores for clip {clip}{detail}")
     return VideoPreference(decision, found["A"], found["B"])
+
+
+_CHOICE = re.compile(r"(?<![\w.])(-\s*1|0|1)(?![\w%]|\.\d)")
+
+
+def parse_image_preference(text: str) -> float:
+    """Read RL-VLM-F's second-stage answer: 0 (image 1 better), 1 (image 2 better) or -1 (no difference).
+
+    Returns the label y (0, 1 or 0.5). A bare answer line wins; otherwise the answer must contain exactly one
+    distinct choice token, so that prose naming "Image 1" and "Image 2" is never read as a decision.
+
+    Raises:
+        ParseError: Empty answer, no choice, or conflicting choices.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ParseError("empty answer")
+    for line in text.strip().splitlines():
+        bare = line.strip().strip("*`#_ .:").lower().removeprefix("answer").strip("*`#_ .:")
+        if bare in ("0", "1", "-1", "- 1"):
+            return {"0": 0.0, "1": 1.0}.get(bare, 0.5)
+    cleaned = re.sub(r"image\s*[12]", " ", text, flags=re.IGNORECASE)
+    tokens = {re.sub(r"\s+", "", m.group(1)) for m in _CHOICE.finditer(cleaned)}
+    if len(tokens) != 1:
+        raise ParseError(f"expected one of 0, 1, -1 in the answer, found {sorted(tokens) or 'none'}")
+    return {"0": 0.0, "1": 1.0, "-1": 0.5}[tokens.pop()]
+
+
+RATING_NAMES = {2: ("bad", "good"), 3: ("bad", "average", "good")}
+
+
+def parse_rating(text: str, classes: int) -> int:
+    """Read ERL-VLM's rating answer as a class index (0 = bad ... classes-1 = good).
+
+    Raises:
+        ParseError: No rating word, or two different ones.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ParseError("empty answer")
+    names = RATING_NAMES[classes]
+    found = {m.group(0).lower() for m in re.finditer(r"\b(" + "|".join(names) + r")\b", text, re.IGNORECASE)}
+    if len(found) != 1:
+        raise ParseError(f"expected exactly one of {', '.join(names)} in the answer, found {sorted(found) or 'none'}")
+    return names.index(found.pop())

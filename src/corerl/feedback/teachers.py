@@ -361,53 +361,75 @@ class VideoVLMTeacher:
         )
         return {"role": "user", "content": text}
 
-    def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
-        """Query both stages for every pair concurrently; failures become None (counted, logged)."""
-        from corerl.feedback.client import Request
+    def _parse(self, text: str, pair: SegmentPair) -> tuple[Preference, dict]:
         from corerl.feedback.parse import parse_video_preference
 
+        parsed = parse_video_preference(text)
+        for scores in (parsed.scores_a, parsed.scores_b):
+            if len(scores) != self.frames:
+                raise ParseError(f"expected {self.frames} scores per clip, got {len(scores)}")
+        y = {"A": PREFER_FIRST, "B": PREFER_SECOND, None: NO_PREFERENCE}[parsed.decision]
+        preference = Preference(
+            y,
+            importance_weights(parsed.scores_a, len(pair.first)),
+            importance_weights(parsed.scores_b, len(pair.second)),
+            self.name,
+            scores=(parsed.scores_a, parsed.scores_b),
+        )
+        return preference, {"decision": parsed.decision, "scores_a": parsed.scores_a, "scores_b": parsed.scores_b}
+
+    def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
+        """Query both stages for every pair concurrently; failures become None (counted, logged)."""
         if not self._checked:
             self.client.check_images()
             self._checked = True
-        stage1 = self.client.complete_many([Request([self.analysis_message(p)]) for p in pairs])
-        ok = [i for i, r in enumerate(stage1) if not isinstance(r, Exception)]
-        stage2 = self.client.complete_many([Request([self.label_message(stage1[i].texts[0])]) for i in ok])
-        answers: dict[int, object] = dict(zip(ok, stage2, strict=True))
-        out: list[Preference | None] = []
-        for i, pair in enumerate(pairs):
-            result = answers.get(i, stage1[i])
-            record = {"query_id": pair.query_id, "model": self.client.model}
-            if isinstance(result, ProviderError):
-                self.failures["request"] += 1
+        return two_stage_queries(
+            self.client,
+            pairs,
+            [p.query_id for p in pairs],
+            self.analysis_message,
+            self.label_message,
+            self._parse,
+            self.failures,
+            self.log_path,
+        )
+
+
+def two_stage_queries(client, items, query_ids, first, second, parse, failures: dict, log_path: Path | None) -> list:
+    """Ask ``first(item)`` for every item, then ``second(analysis_text)``; ``parse(answer, item)`` reads the result.
+
+    All requests of a stage run concurrently. A failed request or an unreadable answer (:class:`ParseError`)
+    gives None for that item - never a label - and is counted in ``failures`` and logged with the answer.
+    """
+    from corerl.feedback.client import Request
+
+    stage1 = client.complete_many([Request([first(item)]) for item in items])
+    ok = [i for i, r in enumerate(stage1) if not isinstance(r, Exception)]
+    stage2 = client.complete_many([Request([second(stage1[i].texts[0])]) for i in ok])
+    answers: dict[int, object] = dict(zip(ok, stage2, strict=True))
+    out: list = []
+    for i, item in enumerate(items):
+        result = answers.get(i, stage1[i])
+        record: dict = {"query_id": query_ids[i], "model": client.model}
+        if isinstance(result, ProviderError):
+            failures["request"] += 1
+            out.append(None)
+            record["failure"] = f"request: {result}"
+        else:
+            try:
+                value, fields = parse(result.texts[0], item)
+                out.append(value)
+                record.update(fields)
+            except ParseError as err:
+                failures["parse"] += 1
                 out.append(None)
-                record["failure"] = f"request: {result}"
-            else:
-                try:
-                    parsed = parse_video_preference(result.texts[0])
-                    for scores in (parsed.scores_a, parsed.scores_b):
-                        if len(scores) != self.frames:
-                            raise ParseError(f"expected {self.frames} scores per clip, got {len(scores)}")
-                    y = {"A": PREFER_FIRST, "B": PREFER_SECOND, None: NO_PREFERENCE}[parsed.decision]
-                    out.append(
-                        Preference(
-                            y,
-                            importance_weights(parsed.scores_a, len(pair.first)),
-                            importance_weights(parsed.scores_b, len(pair.second)),
-                            self.name,
-                            scores=(parsed.scores_a, parsed.scores_b),
-                        )
-                    )
-                    record.update(decision=parsed.decision, scores_a=parsed.scores_a, scores_b=parsed.scores_b)
-                except ParseError as err:
-                    self.failures["parse"] += 1
-                    out.append(None)
-                    record["failure"] = f"parse: {err}"
-                record["answer"] = result.texts[0]
-            if self.log_path is not None:
-                self.log_path.parent.mkdir(parents=True, exist_ok=True)
-                with self.log_path.open("a") as f:
-                    f.write(json.dumps(record) + "\n")
-        return out
+                record["failure"] = f"parse: {err}"
+            record["answer"] = result.texts[0]
+        if log_path is not None:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            with log_path.open("a") as f:
+                f.write(json.dumps(record) + "\n")
+    return out
 
 
 def make_teacher(

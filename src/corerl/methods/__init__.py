@@ -2,10 +2,32 @@
 
 from corerl.errors import ConfigError
 from corerl.methods.base import Hook, Method
+from corerl.methods.clip_score import CLIP_SCORE
 from corerl.methods.core import CORE, FRM, RRM, RRM_NO_IMP
 from corerl.methods.env_reward import ENV_DENSE, ENV_SPARSE
+from corerl.methods.erl_vlm import ERL_VLM
+from corerl.methods.eureka import EUREKA
+from corerl.methods.prefvlm import PREFVLM
+from corerl.methods.rl_vlm_f import RL_VLM_F
+from corerl.methods.text2reward import TEXT2REWARD
 
-_METHODS: dict[str, Method] = {m.name: m for m in (CORE, FRM, RRM, RRM_NO_IMP, ENV_DENSE, ENV_SPARSE)}
+_METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        CORE,
+        FRM,
+        RRM,
+        RRM_NO_IMP,
+        CLIP_SCORE,
+        EUREKA,
+        TEXT2REWARD,
+        RL_VLM_F,
+        PREFVLM,
+        ERL_VLM,
+        ENV_DENSE,
+        ENV_SPARSE,
+    )
+}
 
 __all__ = ["Hook", "Method", "get_method", "method_names"]
 

@@ -16,8 +16,8 @@ class Hook:
 
     Attributes:
         name: Shown in logs.
-        every: Runs when ``step % every == 0`` ...
-        start: ... and ``step >= start``.
+        every: Runs every ``every`` steps ...
+        start: ... from step ``start`` on (at ``start``, ``start + every``, ...).
         run: ``run(trainer, step) -> metrics``; it may relabel buffer components.
     """
 
@@ -25,6 +25,10 @@ class Hook:
     every: int
     start: int
     run: Callable[[Trainer, int], dict[str, float]]
+
+    def due(self, step: int) -> bool:
+        """Whether the hook runs after env step ``step``."""
+        return step >= self.start and (step - self.start) % self.every == 0
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,8 @@ class Method:
         reward_weights: Reward components stored in the buffer and their weights in the SAC reward.
         needs_frames: Whether per-step frames must be rendered and stored (image reward models).
         build_hooks: Creates the method's scheduled hooks for a trainer.
+        needs_sim_states: Whether per-step simulator states are stored (full-size re-rendering for a labeler);
+            None = as ``needs_frames``.
     """
 
     name: str
@@ -46,3 +52,4 @@ class Method:
     reward_weights: dict[str, float]
     needs_frames: bool = False
     build_hooks: Callable[[Trainer], list[Hook]] = field(default=lambda trainer: [])
+    needs_sim_states: bool | None = None

@@ -69,15 +69,20 @@ def extract_code(answer: str) -> str:
         RewardProgramError: No such block (prose is never taken for code).
     """
     candidates = []
+    broken = None  # the syntax error of the last block that tries to define reward_function
     for lang, body in _FENCE.findall(answer):
         if lang.lower() not in ("", "python", "py", "python3"):
             continue
         try:
             tree = ast.parse(body)
-        except SyntaxError:
+        except SyntaxError as err:
+            if f"def {ENTRY}" in body:
+                broken = f"syntax error in the code block, line {err.lineno}: {err.msg}"
             continue
         if any(isinstance(n, ast.FunctionDef) and n.name == ENTRY for n in tree.body):
             candidates.append(body)
+    if not candidates and broken:
+        raise RewardProgramError(broken)
     if not candidates:
         if "```" not in answer:
             try:  # a bare program (e.g. the offline proposer's output) is accepted as is

@@ -26,12 +26,14 @@ class PolicyFeedback:
         components: ``name -> (max, mean, min)`` of each component per step.
         task_score: Success rate (or mean return) over the window.
         failures: Reasons why candidates of the previous iteration were rejected.
+        notes: Free-text feedback on the policy (Text2Reward: a person's or the offline critique).
     """
 
     window: int = 0
     components: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     task_score: float = 0.0
     failures: list[str] = field(default_factory=list)
+    notes: str = ""
 
     def text(self) -> str:
         """The statistics part of the paper's policy-feedback prompt."""
@@ -226,43 +228,95 @@ class OfflineProposer:
 # -- LLM -----------------------------------------------------------------------------------------------------------
 
 
+def pythonic_abstraction(task: TaskSpec) -> str:
+    """Text2Reward's compact environment abstraction: a class whose typed attributes map to the reward inputs."""
+    info = task.reward_info
+    lines = ["class Environment:"]
+    for part in info.observation:
+        where = f"observation[{part.start}:{part.stop}]"
+        shape = f"({part.stop - part.start},)"
+        lines.append(f"    self.{part.name} : np.ndarray  # shape {shape} = {where}, {part.meaning}")
+    where = f"observation[{info.target.start}:{info.target.stop}]" if info.target is not None else "target_pos"
+    lines.append(f"    self.target_pos : np.ndarray  # = target_pos (also {where}), {info.target_meaning}")
+    lines.append(
+        f"    # action : np.ndarray of shape ({len(info.action)},) = [{', '.join(info.action)}]; {info.action_meaning}"
+    )
+    return "\n".join(lines)
+
+
+def _failures_text(feedback: PolicyFeedback | None) -> str:
+    if not (feedback and feedback.failures):
+        return ""
+    return (
+        "\nThese candidates of the last round were rejected:\n" + "\n".join(f"- {f}" for f in feedback.failures) + "\n"
+    )
+
+
+#: Prompt styles: CoRe's FRM (reward info), Eureka (environment source), Text2Reward (Pythonic abstraction).
+STYLES = ("core", "eureka", "text2reward")
+
+
 class LLMProposer:
-    """The paper's FRM prompts through :class:`~corerl.feedback.client.ChatClient` (cache, cost, budget apply).
+    """Reward-code prompts through :class:`~corerl.feedback.client.ChatClient` (cache, cost, budget apply).
 
     Asks for ``k`` choices in one request (``n=k``); if the server returns fewer, the rest come from single
-    requests. Rejected candidates' reasons go back into the next prompt through :class:`PolicyFeedback`.
+    requests. Rejected candidates' reasons (e.g. broken code) go back into the next prompt through
+    :class:`PolicyFeedback`.
+
+    Args:
+        client: The LLM client.
+        style: ``core`` (the paper's FRM prompts), ``eureka`` (environment code, statistics reflection) or
+            ``text2reward`` (Pythonic abstraction, free-text feedback).
     """
 
     name = "llm"
 
-    def __init__(self, client) -> None:
+    def __init__(self, client, style: str = "core") -> None:
+        if style not in STYLES:
+            raise ValueError(f"unknown prompt style {style!r}; valid: {', '.join(STYLES)}")
         self.client = client
+        self.style = style
+
+    def _first(self, task: TaskSpec) -> list[dict]:
+        if self.style == "text2reward":
+            user = load_prompt("t2r_user.txt").format(
+                abstraction=pythonic_abstraction(task), task_description=task.description
+            )
+            return [{"role": "system", "content": load_prompt("t2r_system.txt")}, {"role": "user", "content": user}]
+        if self.style == "eureka":
+            from corerl.tasks import environment_source
+
+            user = load_prompt("eureka_user.txt").format(
+                environment_source=environment_source(task.name),
+                action_dim=task.action_dim,
+                reward_info=task.reward_info.prompt(),
+                task_description=task.description,
+            )
+        else:
+            user = load_prompt("frm_user.txt").format(
+                reward_info=task.reward_info.prompt(), task_description=task.description
+            )
+        return [{"role": "system", "content": load_prompt("frm_system.txt")}, {"role": "user", "content": user}]
 
     def messages(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None) -> list[dict]:
-        """System, user and (after the first iteration) policy-feedback messages."""
-        user = load_prompt("frm_user.txt").format(
-            reward_info=task.reward_info.prompt(), task_description=task.description
-        )
-        messages = [{"role": "system", "content": load_prompt("frm_system.txt")}, {"role": "user", "content": user}]
-        if best is not None:
-            failures = ""
-            if feedback and feedback.failures:
-                failures = (
-                    "\nThese candidates of the last round were rejected:\n"
-                    + "\n".join(f"- {f}" for f in feedback.failures)
-                    + "\n"
-                )
-            messages.append(
-                {
-                    "role": "user",
-                    "content": load_prompt("frm_feedback.txt").format(
-                        best_source=best.strip(),
-                        window=feedback.window if feedback else 0,
-                        statistics=feedback.text() if feedback else "(no statistics yet)",
-                        failures=failures,
-                    ),
-                }
+        """System, user and (after the first iteration) feedback messages."""
+        messages = self._first(task)
+        if best is None:
+            return messages
+        if self.style == "text2reward":
+            content = load_prompt("t2r_feedback.txt").format(
+                best_source=best.strip(),
+                notes=(feedback.notes if feedback and feedback.notes else "(no feedback)"),
+                failures=_failures_text(feedback),
             )
+        else:
+            content = load_prompt("frm_feedback.txt").format(
+                best_source=best.strip(),
+                window=feedback.window if feedback else 0,
+                statistics=feedback.text() if feedback else "(no statistics yet)",
+                failures=_failures_text(feedback),
+            )
+        messages.append({"role": "user", "content": content})
         return messages
 
     def propose(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None, k: int) -> list[str]:

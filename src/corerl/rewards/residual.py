@@ -110,6 +110,30 @@ class EnsembleResNet(nn.Module):
         return torch.stack([net(x[i]) for i, net in enumerate(self.nets)])
 
 
+class EnsembleStateMLP(nn.Module):
+    """PEBBLE's state-action reward MLP (3 hidden layers of 256, tanh output), E members in one batched pass.
+
+    ``forward(x[E, N, D] float) -> [E, N]``, D = observation + action size.
+    """
+
+    def __init__(self, members: int, input_dim: int, hidden_layers: int = 3, hidden_units: int = 256) -> None:
+        super().__init__()
+        from corerl.rl.networks import EnsembleMLP
+
+        self.members = members
+        self.net = EnsembleMLP(members, input_dim, 1, hidden_layers, hidden_units)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(x.float()).squeeze(-1))
+
+
+def segment_inputs(segment, architecture: str) -> np.ndarray | None:
+    """What a reward model of ``architecture`` reads from a segment: frames, or (observation, action) rows."""
+    if architecture == "mlp":
+        return np.concatenate([segment.obs, segment.action], axis=-1).astype(np.float32)
+    return segment.frames
+
+
 def preference_loss(
     rewards: torch.Tensor, y: torch.Tensor, w: torch.Tensor, has_w: torch.Tensor, kl_weight: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -141,7 +165,7 @@ class ResidualRewardModel:
     Args:
         members: Ensemble size (paper: 3).
         frame_size: Side of the frames the model consumes.
-        architecture: ``cnn`` (MetaWorld) or ``resnet18`` (deformable tasks).
+        architecture: ``cnn`` (MetaWorld), ``resnet18`` (deformable tasks) or ``mlp`` (state-action, PEBBLE).
         kl_weight: alpha of eq. 5 (0 = the ``rrm-no-imp`` ablation).
         lr: Adam learning rate.
         batch_size: Pairs per member per step.
@@ -149,6 +173,9 @@ class ResidualRewardModel:
         early_stop_accuracy: Stop an update once every member's epoch accuracy reaches this (PEBBLE: 0.97).
         device: torch device.
         seed: Seeds initialisation and minibatch orders.
+        input_dim: Observation + action size (``mlp`` only).
+        label_filter: Optional ``fn(p_second [P], y [P]) -> (kept indices, labels)`` applied before each update
+            (PrefVLM's RIME filter); ``p_second`` is the ensemble's probability that sigma^1 is preferred.
     """
 
     def __init__(
@@ -163,11 +190,22 @@ class ResidualRewardModel:
         early_stop_accuracy: float = 0.97,
         device: str | torch.device = "cpu",
         seed: int = 0,
+        input_dim: int | None = None,
+        label_filter=None,
     ) -> None:
         torch.manual_seed(seed)
         self.device = torch.device(device)
-        cls = {"cnn": EnsembleCNN, "resnet18": EnsembleResNet}[architecture]
-        self.net = cls(members, frame_size).to(self.device)
+        self.architecture = architecture
+        if architecture == "mlp":
+            if input_dim is None:
+                raise ValueError("the mlp reward model needs input_dim")
+            self.net = EnsembleStateMLP(members, input_dim).to(self.device)
+        else:
+            self.net = {"cnn": EnsembleCNN, "resnet18": EnsembleResNet}[architecture](members, frame_size).to(
+                self.device
+            )
+        self.label_filter = label_filter
+        self.filter_stats: dict[str, float] = {}
         self.members = members
         self.kl_weight = kl_weight
         self.batch_size = batch_size
@@ -179,7 +217,7 @@ class ResidualRewardModel:
 
     @torch.no_grad()
     def reward(self, frames: np.ndarray | torch.Tensor, chunk: int = 4096) -> torch.Tensor:
-        """Ensemble-mean reward of frames ``[N, H, W, 3]`` uint8, in chunks; returns ``[N]`` on the device."""
+        """Ensemble-mean reward of inputs (frames ``[N, H, W, 3]`` uint8 or rows ``[N, D]``), in chunks; ``[N]``."""
         frames = torch.as_tensor(frames, device=self.device)
         out = []
         self.net.eval()
@@ -191,14 +229,23 @@ class ResidualRewardModel:
 
     def train(self, items: Sequence[tuple[SegmentPair, Preference]]) -> dict[str, float]:
         """Train on the comparable labels of ``items``; returns the last epoch's mean CE and accuracy."""
-        usable = [(p, pref) for p, pref in items if pref.comparable and p.first.frames is not None]
+        arch = self.architecture
+        usable = [(p, pref) for p, pref in items if pref.comparable and segment_inputs(p.first, arch) is not None]
         if not usable:
             return {"pairs": 0}
         frames = torch.as_tensor(
-            np.stack([np.stack([p.first.frames, p.second.frames]) for p, _ in usable]), device=self.device
-        )  # [P, 2, L, H, W, 3]
+            np.stack([np.stack([segment_inputs(p.first, arch), segment_inputs(p.second, arch)]) for p, _ in usable]),
+            device=self.device,
+        )  # [P, 2, L, H, W, 3] frames or [P, 2, L, D] rows
         length = frames.shape[2]
         y = torch.tensor([pref.y for _, pref in usable], device=self.device)
+        if self.label_filter is not None and self.updates > 0:
+            keep, y_used = self.label_filter(self.prob_second(frames), y)
+            self.filter_stats = {"kept": float(len(keep)), "flipped": float((y_used[keep] != y[keep]).sum())}
+            frames, y = frames[keep], y_used[keep]
+            usable = [usable[i] for i in keep.tolist()]
+            if not usable:
+                return {"pairs": 0}
         w = torch.zeros(len(usable), 2, length, device=self.device)
         has_w = torch.zeros(len(usable), device=self.device)
         for i, (_, pref) in enumerate(usable):
@@ -214,7 +261,7 @@ class ResidualRewardModel:
                 idx = orders[:, start : start + b]  # [E, b] every member its own pairs
                 batch = frames[idx]  # [E, b, 2, L, H, W, 3]
                 eb = batch.shape[1]
-                rewards = self.net(batch.reshape(e, eb * 2 * length, *batch.shape[-3:])).view(e, eb, 2, length)
+                rewards = self.net(batch.reshape(e, eb * 2 * length, *batch.shape[4:])).view(e, eb, 2, length)
                 loss, ce, acc = preference_loss(rewards, y[idx], w[idx], has_w[idx], self.kl_weight)
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()
@@ -227,6 +274,20 @@ class ResidualRewardModel:
                 break
         self.updates += 1
         return stats
+
+    @torch.no_grad()
+    def prob_second(self, inputs: torch.Tensor, chunk: int = 256) -> torch.Tensor:
+        """Ensemble-mean Bradley-Terry probability that sigma^1 is preferred, for pairs ``[P, 2, L, ...]``."""
+        out = []
+        self.net.eval()
+        for start in range(0, len(inputs), chunk):
+            part = inputs[start : start + chunk]
+            p, length = part.shape[0], part.shape[2]
+            flat = part.reshape(p * 2 * length, *part.shape[3:])
+            rewards = self.net(flat.unsqueeze(0).expand(self.members, *flat.shape)).view(self.members, p, 2, length)
+            out.append(torch.softmax(rewards.sum(-1), dim=-1)[..., 1].mean(0))
+        self.net.train()
+        return torch.cat(out)
 
     def state_dict(self) -> dict:
         """Weights, optimiser and generator state."""

@@ -35,7 +35,7 @@ class SAC:
         self.config = config
         self.device = device
         self.generator = generator
-        self.act_dim = act_dim
+        self.obs_dim, self.act_dim = obs_dim, act_dim
         self.actor = TanhGaussianActor(
             obs_dim, act_dim, config.hidden_layers, config.hidden_units, config.log_std_min, config.log_std_max
         ).to(device)
@@ -51,6 +51,17 @@ class SAC:
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self.updates = 0
+
+    def reset_critic(self, seed: int) -> None:
+        """Fresh critics initialised from ``seed``, their targets and optimiser (PEBBLE, after pre-training)."""
+        cfg = self.config
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.critic = TwinCritic(self.obs_dim, self.act_dim, cfg.hidden_layers, cfg.hidden_units).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critic_optim = _adam(self.critic.parameters(), cfg.lr)
+        self._critic_params = list(self.critic.parameters())
+        self._target_params = list(self.critic_target.parameters())
 
     def _noise(self, shape: tuple[int, ...]) -> torch.Tensor:
         return torch.randn(shape, generator=self.generator, device=self.device)

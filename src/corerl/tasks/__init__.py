@@ -6,7 +6,16 @@ from corerl.errors import ConfigError
 from corerl.tasks import metaworld
 from corerl.tasks.base import StepResult, Task, TaskSpec
 
-__all__ = ["StepResult", "Task", "TaskSpec", "goal_images", "make_task", "task_names", "task_spec"]
+__all__ = [
+    "StepResult",
+    "Task",
+    "TaskSpec",
+    "environment_source",
+    "goal_images",
+    "make_task",
+    "task_names",
+    "task_spec",
+]
 
 
 def task_names() -> tuple[str, ...]:
@@ -23,6 +32,12 @@ def task_spec(name: str) -> TaskSpec:
     """The :class:`TaskSpec` of a task; :class:`ConfigError` naming the valid tasks if unknown."""
     _check(name)
     return metaworld.spec(name)
+
+
+def environment_source(name: str) -> str:
+    """The environment code a code-generating baseline (Eureka) may read: observation code, no reward."""
+    _check(name)
+    return metaworld.environment_source(name)
 
 
 def make_task(name: str, seed: int) -> Task:

@@ -373,3 +373,35 @@ class MetaWorldTask:
         if not hasattr(self, "_expert"):
             self._expert = ENV_POLICY_MAP[self._task.env_id]()
         return np.clip(self._expert.get_action(obs.astype(np.float64)), -1.0, 1.0).astype(np.float32)
+
+
+_SOURCE_METHODS = ("__init__", "_get_pos_objects", "_get_quat_objects", "reset_model")
+_BASE_METHODS = ("_get_curr_obs_combined_no_goal", "_get_obs")
+
+
+def environment_source(name: str) -> str:
+    """The environment code Eureka is given: the task's MetaWorld class pruned to its observation code.
+
+    As Eureka prunes its environments to the observation part, the reward (``compute_reward``) and the success
+    check (``evaluate_state``, which calls it) are left out; the observation assembly of the base class is kept.
+    """
+    import inspect
+    import textwrap
+
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+    cls = ALL_V3_ENVIRONMENTS[_TASKS[name.split("/", 1)[1]].env_id]
+    base = cls.__mro__[1]
+
+    def methods(owner: type, names: tuple[str, ...]) -> list[str]:
+        out = []
+        for method in names:
+            fn = owner.__dict__.get(method)
+            if fn is not None:
+                out.append(textwrap.indent(textwrap.dedent(inspect.getsource(fn)), "    "))
+        return out
+
+    parts = [f"class {cls.__name__}({base.__name__}):", *methods(cls, _SOURCE_METHODS)]
+    parts += [f"class {base.__name__}:", *methods(base, _BASE_METHODS)]
+    parts.append("# Rest of the environment definition omitted (the reward and the success check are not shown).")
+    return "\n".join(parts)
