@@ -57,9 +57,12 @@ def test_codegen_baselines_run_offline_and_keep_every_program_with_its_score(met
 def test_eureka_sees_the_environment_source_without_its_reward():
     for name in task_names():
         source = environment_source(name)
-        assert "def _get_pos_objects" in source and "def _get_obs" in source
-        assert "compute_reward" not in source.replace("the reward and the success check", "")
-        assert "def evaluate_state" not in source
+        if name.startswith("metaworld/"):
+            assert "def _get_pos_objects" in source and "def _get_obs" in source
+            assert "compute_reward" not in source.replace("the reward and the success check", "")
+            assert "def evaluate_state" not in source
+        else:
+            assert "def _observation" in source and "def step" not in source and "def _result" not in source
 
 
 def _llm(server):

@@ -17,7 +17,7 @@ PAPER_DESCRIPTIONS = {
 
 
 def test_registry_has_the_seven_paper_tasks():
-    assert set(task_names()) == set(PAPER_DESCRIPTIONS)
+    assert {n for n in task_names() if n.startswith("metaworld/")} == set(PAPER_DESCRIPTIONS)
     for name, text in PAPER_DESCRIPTIONS.items():
         spec = task_spec(name)
         assert spec.description == text

@@ -21,7 +21,7 @@ def _smoke(**kw):
 def test_cli_lists_tasks_and_methods(capsys):
     assert main(["tasks"]) == 0
     out = capsys.readouterr().out
-    assert len(out.strip().splitlines()) == 7 and "metaworld/peg-insert" in out
+    assert len(out.strip().splitlines()) == 10 and "metaworld/peg-insert" in out and "deformable/pass-water" in out
     assert main(["methods"]) == 0
     out = capsys.readouterr().out
     assert "env-dense" in out and "env-sparse" in out

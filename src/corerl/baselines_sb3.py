@@ -7,40 +7,7 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
-from corerl.tasks import make_task
-
-
-def gym_env(task_name: str, seed: int):
-    """A gymnasium ``Env`` over a corerl task (dense env reward, time limit = truncation)."""
-    import gymnasium as gym
-
-    class TaskEnv(gym.Env):
-        def __init__(self) -> None:
-            self.task = make_task(task_name, seed)
-            spec = self.task.spec
-            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (spec.observation_dim,), np.float32)
-            self.action_space = gym.spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32)
-            self.last_success = False
-
-        def reset(self, *, seed=None, options=None):
-            self.last_success = False
-            return self.task.reset().astype(np.float32), {}
-
-        def step(self, action):
-            result = self.task.step(np.asarray(action, dtype=np.float32))
-            self.last_success |= result.success
-            info = {"success": result.success, "progress": result.progress}
-            return (
-                result.observation.astype(np.float32),
-                result.rewards["env_dense"],
-                result.terminated,
-                result.truncated,
-                info,
-            )
-
-    return TaskEnv()
+from corerl.tasks.gym_env import gym_env
 
 
 def sb3_sac(env, seed: int, steps: int, random_steps: int = 1000):

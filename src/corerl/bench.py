@@ -62,17 +62,34 @@ def bench_relabel(transitions: int = 500_000, loop_sample: int = 20_000) -> dict
     }
 
 
-def bench_render(frames: int = 100) -> dict:
-    """ms per frame at 300 and 48 px: the fast renderer vs a plain ``mujoco.Renderer`` with MuJoCo's defaults."""
+def _plain_scene(task):
+    """The task's model and data with MuJoCo's default visual quality (shadows, 4x multisampling), same state."""
+    import mujoco
+
+    if hasattr(task, "env"):  # MetaWorld: a second instance, untouched by the fast renderer's settings
+        return task.env.model, task.env.data
+    from corerl.tasks.deformable.base import VISUAL
+
+    model = mujoco.MjModel.from_xml_string(task._xml().replace(VISUAL, ""))
+    data = mujoco.MjData(model)
+    return model, data
+
+
+def bench_render(task_name: str = "metaworld/sweep-into", frames: int = 100) -> dict:
+    """ms per frame at the VLM size and 48 px: the fast renderer vs a plain ``mujoco.Renderer`` with MuJoCo's
+    default quality; plus the task's env step time under random actions."""
     import mujoco
 
     import corerl  # noqa: F401  (GL backend)
     from corerl.tasks import make_task
 
-    fast_task, plain_task = make_task("metaworld/sweep-into", 0), make_task("metaworld/sweep-into", 0)
+    fast_task, plain_task = make_task(task_name, 0), make_task(task_name, 0)
     fast_task.reset()
     plain_task.reset()
-    model, data = plain_task.env.model, plain_task.env.data  # untouched by the fast renderer's settings
+    model, data = _plain_scene(plain_task)
+    if not hasattr(plain_task, "env"):
+        data.qpos[:], data.mocap_pos[:] = fast_task.data.qpos, fast_task.data.mocap_pos
+        mujoco.mj_forward(model, data)
     camera = mujoco.MjvCamera()
     spec = plain_task.spec.camera
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -82,8 +99,8 @@ def bench_render(frames: int = 100) -> dict:
         spec.azimuth,
         spec.elevation,
     )
-    out = {}
-    for size in (300, 48):
+    out: dict = {"task": task_name}
+    for size in (fast_task.spec.vlm_image_size, 48):
         fast_task.render(size)
         start = time.perf_counter()
         for _ in range(frames):
@@ -101,6 +118,14 @@ def bench_render(frames: int = 100) -> dict:
         out[f"mujoco_default_{size}px_ms"] = round(1000 * (time.perf_counter() - start) / frames, 2)
         plain.close()
         out[f"speedup_{size}px"] = round(out[f"mujoco_default_{size}px_ms"] / out[f"fast_{size}px_ms"], 1)
+    rng = np.random.default_rng(0)
+    fast_task.reset()
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < 3.0:
+        if fast_task.step(rng.uniform(-1, 1, fast_task.spec.action_dim)).truncated:
+            fast_task.reset()
+        steps += 1
+    out["env_step_ms_random_actions"] = round(1000 * (time.perf_counter() - start) / steps, 2)
     return out
 
 

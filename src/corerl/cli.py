@@ -146,7 +146,7 @@ def _build_parser() -> argparse.ArgumentParser:
         default=None,
         help="env steps (sac 3000, overhead 6000), transitions (relabel 500k) or run length (memory)",
     )
-    bench.add_argument("--task", default=None, help="task (sac: sweep-into, overhead: drawer-open)")
+    bench.add_argument("--task", default=None, help="task (sac, render: sweep-into; overhead: drawer-open)")
     bench.add_argument("--threads", type=int, default=2, help="torch threads (reward-model)")
     report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
     report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
@@ -217,7 +217,7 @@ def _cmd_bench(args: argparse.Namespace) -> None:
         "sac": lambda: bench.bench_sac(threads=args.threads, **task, **steps),
         "overhead": lambda: bench.bench_overhead(threads=args.threads, **task, **steps),
         "relabel": lambda: bench.bench_relabel(args.steps or 500_000),
-        "render": lambda: bench.bench_render(),
+        "render": lambda: bench.bench_render(**({"task_name": args.task} if args.task else {})),
         "reward-model": lambda: bench.bench_reward_model(threads=args.threads),
         "memory": lambda: bench.bench_memory(args.steps or 500_000),
     }[args.what]()

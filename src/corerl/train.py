@@ -164,7 +164,8 @@ class Trainer:
                 pending += 1
                 episode_ends = result.terminated or result.truncated or self.step + 1 >= cfg.steps
                 hook_due = any(h.due(self.step + 1) for h in self.hooks)
-                if pending and (pending >= cfg.reward_batch or episode_ends or hook_due or not sources):
+                must_flush = pending >= self.buffer.size and self.step + 1 > cfg.random_steps  # nothing else to sample
+                if pending and (pending >= cfg.reward_batch or episode_ends or hook_due or not sources or must_flush):
                     if sources:  # formal/residual of the new transitions from the current models, in one batch
                         idx = (self.buffer.pos - pending + np.arange(pending)) % self.buffer.capacity
                         for col, fn in sources:
@@ -343,6 +344,7 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
         "method": trainer.method.name,
         "paper_row": trainer.method.paper_row,
         "seed": trainer.config.seed,
+        "metric": trainer.spec.metric,
         "steps": trainer.step,
         "final_eval_success": final[1],
         "final_eval_return": final[2],

@@ -25,8 +25,12 @@ from corerl.types import Preference, SegmentPair
 
 def targets(spec: TaskSpec, obs: np.ndarray) -> np.ndarray:
     """``target_pos`` of each row of ``obs`` (zeros where the task has none)."""
-    target = spec.reward_info.target
-    return obs[:, target.slice] if target is not None else np.zeros((len(obs), 3))
+    info = spec.reward_info
+    if info.target is not None:
+        return obs[:, info.target.slice]
+    if info.fixed_target is not None:
+        return np.tile(np.asarray(info.fixed_target, dtype=obs.dtype), (len(obs), 1))
+    return np.zeros((len(obs), 3))
 
 
 def segment_returns(program: RewardProgram, spec: TaskSpec, pairs: Sequence[SegmentPair]) -> tuple[np.ndarray, ...]:

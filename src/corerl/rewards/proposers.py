@@ -73,6 +73,13 @@ class _Component:
         return f"{self.a}_to_{self.b}" + (f"_{self.axis}" if self.axis else "")
 
 
+def _width(info, name: str) -> int:
+    if name == "target_pos":
+        return 3
+    part = info.slice_of(name)
+    return part.stop - part.start
+
+
 def _render(components: list[_Component], task: TaskSpec) -> str:
     info = task.reward_info
     lines = ["import numpy as np", "", "", "def reward_function(observation, action, target_pos):"]
@@ -92,8 +99,9 @@ def _render(components: list[_Component], task: TaskSpec) -> str:
             part = info.slice_of("gripper_distance_apart")
             lines.append(f"    {var}_weight = {c.weight:.4f}")
             lines.append(f"    {var} = {var}_weight * np.clip(observation[{part.start}], 0.0, 1.0)")
-        elif c.axis:
-            k = "xyz".index(c.axis)
+        elif c.axis or _width(info, c.a) == 1 or _width(info, c.b) == 1:
+            scalar = _width(info, c.a) == 1 or _width(info, c.b) == 1  # a 1-d position lies along x
+            k = 0 if scalar else "xyz".index(c.axis)
             lines.append(f"    {var}_temperature = {c.temperature:.4f}")
             lines.append(f"    {var}_weight = {c.weight:.4f}")
             lines.append(f"    {var} = {var}_weight * np.exp(-np.abs({c.a}[{k}] - {c.b}[{k}]) / {var}_temperature)")
@@ -124,8 +132,14 @@ class OfflineProposer:
         self._specs: dict[str, list[_Component]] = {}
 
     def _pairs(self, task: TaskSpec) -> list[tuple[str, str]]:
-        names = [p.name for p in task.reward_info.observation if p.name.endswith("_pos") and p.name != "target_pos"]
-        points = [*names, "target_pos"] if task.reward_info.target is not None else names
+        info = task.reward_info
+        names = [
+            p.name
+            for p in info.observation
+            if (p.name.endswith("_pos") or p.name.endswith("_x")) and p.name != "target_pos"
+        ]  # positions, and 1-d positions along x (compared with target_pos[0])
+        has_target = info.target is not None or info.fixed_target is not None
+        points = [*names, "target_pos"] if has_target else names
         return [(a, b) for i, a in enumerate(points) for b in points[i + 1 :]]
 
     def _normalise(self, components: list[_Component]) -> list[_Component]:
@@ -138,6 +152,7 @@ class OfflineProposer:
         return out
 
     def _random(self, task: TaskSpec) -> list[_Component]:
+        info = task.reward_info
         pairs = self._pairs(task)
         count = int(self.rng.integers(1, min(3, len(pairs)) + 1))
         chosen = [pairs[i] for i in self.rng.choice(len(pairs), size=count, replace=False)]
@@ -150,7 +165,9 @@ class OfflineProposer:
                 b,
                 float(w),
                 float(math.exp(self.rng.uniform(math.log(0.02), math.log(0.5)))),
-                "" if self.rng.uniform() < 0.4 else str(self.rng.choice(list("xyz"))),
+                ""
+                if self.rng.uniform() < 0.4 or 1 in (_width(info, a), _width(info, b))
+                else str(self.rng.choice(list("xyz"))),
             )
             for (a, b), w in zip(chosen, raw[:-1], strict=True)
         ]

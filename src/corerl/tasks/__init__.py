@@ -1,9 +1,9 @@
-"""Task registry: ``metaworld/<name>`` now; deformable tasks plug in the same way."""
+"""Task registry: ``metaworld/<name>``, ``deformable/<name>`` (MuJoCo ports), ``softgym/<name>`` (where installed)."""
 
 from __future__ import annotations
 
 from corerl.errors import ConfigError
-from corerl.tasks import metaworld
+from corerl.tasks import deformable, metaworld, softgym
 from corerl.tasks.base import StepResult, Task, TaskSpec
 
 __all__ = [
@@ -19,35 +19,40 @@ __all__ = [
 
 
 def task_names() -> tuple[str, ...]:
-    """Names of all registered tasks."""
-    return metaworld.NAMES
+    """Names of all registered tasks (``softgym/*`` only where SoftGym imports)."""
+    return metaworld.NAMES + deformable.NAMES + (softgym.NAMES if softgym.available() else ())
+
+
+def _family(name: str):
+    if name in softgym.NAMES and not softgym.available():
+        raise ConfigError(f"task {name!r} is unavailable here: {softgym.unavailable_reason()}")
+    if name not in task_names():
+        raise ConfigError(f"unknown task {name!r}; valid tasks: {', '.join(task_names())}")
+    return {"metaworld": metaworld, "deformable": deformable, "softgym": softgym}[name.split("/", 1)[0]]
 
 
 def _check(name: str) -> None:
-    if name not in task_names():
-        raise ConfigError(f"unknown task {name!r}; valid tasks: {', '.join(task_names())}")
+    _family(name)
 
 
 def task_spec(name: str) -> TaskSpec:
     """The :class:`TaskSpec` of a task; :class:`ConfigError` naming the valid tasks if unknown."""
-    _check(name)
-    return metaworld.spec(name)
+    return _family(name).spec(name)
 
 
 def environment_source(name: str) -> str:
     """The environment code a code-generating baseline (Eureka) may read: observation code, no reward."""
-    _check(name)
-    return metaworld.environment_source(name)
+    return _family(name).environment_source(name)
 
 
 def make_task(name: str, seed: int) -> Task:
     """A new environment instance of task ``name`` whose episodes are drawn from ``seed``."""
-    _check(name)
-    return metaworld.MetaWorldTask(name, seed)
+    family = _family(name)
+    return metaworld.MetaWorldTask(name, seed) if family is metaworld else family.make(name, seed)
 
 
 def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_tries: int = 20):
-    """Start image I_s and goal image I_g of the paper, from MetaWorld's scripted expert.
+    """Start image I_s and goal image I_g of the paper, from the task's scripted expert.
 
     The goal image is the last frame of the first successful expert rollout (``settle_steps`` after success);
     the start image is the first frame of the same episode. Both hide the robot.

@@ -42,6 +42,7 @@ class RewardInfo:
         action_meaning: One-line description of the action space.
         target_meaning: What ``target_pos`` is in this task.
         target: Slice of the observation that holds ``target_pos`` (None when the task has no target).
+        fixed_target: ``target_pos`` of a task whose target is the same in every episode (not observed).
     """
 
     observation: tuple[ObservationSlice, ...]
@@ -49,6 +50,7 @@ class RewardInfo:
     action_meaning: str
     target_meaning: str
     target: ObservationSlice | None
+    fixed_target: tuple[float, float, float] | None = None
 
     def slice_of(self, name: str) -> slice:
         """Observation slice with the given name (KeyError when there is none)."""

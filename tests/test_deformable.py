@@ -1,0 +1,133 @@
+"""The MuJoCo ports of Fold Cloth, Straighten Rope and Pass Water: spaces, stability, experts, progress, rendering."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from corerl.baselines_sb3 import gym_env
+from corerl.cli import main
+from corerl.errors import ConfigError
+from corerl.tasks import goal_images, make_task, task_names, task_spec
+from corerl.tasks.deformable import ROPE_LENGTH, WATER_TARGET
+
+DEFORMABLE = ("deformable/fold-cloth", "deformable/straighten-rope", "deformable/pass-water")
+DIMS = {"deformable/fold-cloth": (111, 2, 3), "deformable/straighten-rope": (36, 6, 40),
+        "deformable/pass-water": (7, 1, 75)}  # fmt: skip
+
+
+def test_registry_lists_the_ports_and_names_why_softgym_is_missing():
+    names = task_names()
+    assert all(n in names for n in DEFORMABLE)
+    with pytest.raises(ConfigError, match="unavailable here: softgym"):
+        task_spec("softgym/fold-cloth")
+
+
+@pytest.mark.parametrize("name", DEFORMABLE)
+def test_spaces_match_the_paper(name):
+    spec = task_spec(name)
+    assert (spec.observation_dim, spec.action_dim, spec.episode_length) == DIMS[name]
+    assert spec.metric == "return" and spec.vlm_image_size == (240 if "rope" in name else 360)
+    task = make_task(name, 0)
+    obs = task.reset()
+    assert obs.shape == (spec.observation_dim,) and obs.dtype == np.float32
+
+
+@pytest.mark.parametrize("name", DEFORMABLE)
+def test_gymnasium_check_env_passes(name):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(gym_env(name, 0), skip_render_check=True)
+
+
+@pytest.mark.parametrize(("name", "episodes"), [(DEFORMABLE[0], 6), (DEFORMABLE[1], 6), (DEFORMABLE[2], 3)])
+def test_random_policy_episodes_stay_finite_and_bounded(name, episodes):
+    task = make_task(name, 3)
+    rng = np.random.default_rng(0)
+    for _ in range(episodes):
+        task.reset()
+        done = False
+        while not done:
+            result = task.step(rng.uniform(-1, 1, task.spec.action_dim))
+            obs, done = result.observation, result.truncated
+            assert np.all(np.isfinite(obs)) and np.abs(obs).max() < 5.0  # metres: nothing flew away
+            assert 0.0 <= result.progress <= 1.0
+        if name == "deformable/straighten-rope":
+            assert task.end_to_end() <= 1.02 * ROPE_LENGTH  # stretching past the rest length is prevented
+        if name == "deformable/pass-water":
+            assert obs[5] + obs[6] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", DEFORMABLE)
+def test_scripted_expert_reaches_the_goal_and_progress_rises(name):
+    task = make_task(name, 1)
+    for _ in range(2):
+        obs, progress, done, solved_at = task.reset(), [], False, None
+        while not done:
+            result = task.step(task.expert_action(obs))
+            obs, done = result.observation, result.truncated
+            progress.append(result.progress)
+            if result.success and solved_at is None:
+                solved_at = len(progress)
+        assert solved_at is not None and progress[solved_at - 1] == 1.0
+        assert spearmanr(np.arange(solved_at), progress[:solved_at]).statistic >= 0.9
+        if name == "deformable/fold-cloth":
+            assert task.corner_error() < 0.03
+        if name == "deformable/straighten-rope":
+            assert task.end_to_end() / ROPE_LENGTH >= 0.9
+        if name == "deformable/pass-water":
+            assert abs(obs[0] - WATER_TARGET) <= 0.05 and obs[6] <= 0.05
+
+
+def test_progress_is_below_one_without_success():
+    task = make_task("deformable/straighten-rope", 0)
+    task.reset()
+    result = task.step(np.zeros(6))
+    assert not result.success and result.progress < 1.0
+
+
+def test_abrupt_moves_spill_water_and_the_reward_counts_it():
+    task = make_task("deformable/pass-water", 0)
+    obs, total = task.reset(), 0.0
+    for _ in range(75):
+        result = task.step(np.array([1.0 if obs[0] < WATER_TARGET else -1.0]))
+        obs, total = result.observation, total + result.rewards["env_dense"]
+    assert obs[6] > 0.05  # bang-bang control spills
+    distance = abs(WATER_TARGET - obs[0])
+    assert result.rewards["env_dense"] == pytest.approx(-10 * obs[6] - distance, abs=1e-5)
+
+
+@pytest.mark.parametrize("name", DEFORMABLE)
+def test_frames_hide_the_picker_and_rerender_exactly(name):
+    task = make_task(name, 0)
+    obs = task.reset()
+    task.step(task.expert_action(obs))
+    frame = task.render(64)
+    assert frame.shape == (64, 64, 3) and frame.std() > 0
+    assert not np.array_equal(frame, task.render(64, hide_robot=False)) or name == "deformable/pass-water"
+    sim, episode = task.sim_state(), task.episode_state()
+    task.step(task.expert_action(obs))
+    assert np.array_equal(task.render_state(sim, episode, 64), frame)
+    start, goal = goal_images(name, 64)
+    assert start.shape == goal.shape == (64, 64, 3) and not np.array_equal(start, goal)
+
+
+def test_env_dense_trains_on_the_rope(tmp_path):
+    run = tmp_path / "rope"
+    code = main(
+        ["train", "--preset", "rope-water", "--task", "deformable/straighten-rope", "--method", "env-dense",
+         "--steps", "600", "--random-steps", "200", "--eval-every", "600", "--eval-episodes", "1",
+         "--sac.batch-size", "64", "--no-video", "--no-tensorboard", "--no-progress-bar", "--out", str(run)]
+    )  # fmt: skip
+    summary = json.loads((run / "summary.json").read_text())
+    assert code == 0 and summary["steps"] == 600 and summary["metric"] == "return"
+    assert np.isfinite(summary["final_eval_return"]) and summary["final_eval_return"] > 0
+
+
+def test_descriptions_are_the_papers():
+    assert task_spec("deformable/fold-cloth").description == (
+        "to fold the cloth diagonally from the top left corner to the bottom right corner"
+    )
+    assert task_spec("deformable/straighten-rope").description == "to straighten the blue rope"
+    assert task_spec("deformable/pass-water").description.startswith("to move the container, which holds water")
