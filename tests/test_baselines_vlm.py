@@ -208,26 +208,33 @@ def test_rl_vlm_f_and_prefvlm_use_their_own_budgets_and_models(tmp_path):
     assert pv.plugins["feedback"].sampler.length == 10
 
 
-def test_killed_erl_vlm_run_resumes_without_asking_again(tmp_path):
-    config = _smoke("erl-vlm", steps=1000, checkpoint_every=500)
+@pytest.mark.parametrize("method", ["rl-vlm-f", "prefvlm", "erl-vlm"])
+def test_killed_baseline_run_resumes_exactly_without_asking_again(method, tmp_path):
+    config = _smoke(method, steps=1000, checkpoint_every=500)
     full = Trainer(config, tmp_path / "full")
     full.run()
     part = Trainer(config, tmp_path / "part")
     part.run(until=500)
     saved = tmp_path / "at500.pt"
     shutil.copy(part.run_dir / "checkpoints" / "latest.pt", saved)
-    part.run(until=1000)
-    shutil.copy(saved, part.run_dir / "checkpoints" / "latest.pt")
-    stored = len(RatingStore(part.run_dir / "preferences.sqlite"))
+    part.run(until=1000)  # the sessions at 650 and 900 happen after that checkpoint
+    shutil.copy(saved, part.run_dir / "checkpoints" / "latest.pt")  # killed before the step-1000 checkpoint
+    store = (RatingStore if method == "erl-vlm" else PreferenceStore)(part.run_dir / "preferences.sqlite")
+    stored = len(store)
     resumed = Trainer(config, tmp_path / "part", resume=True)
     asked = []
-    rater = resumed.plugins["feedback"].rater
-    original = rater.rate
-    rater.rate = lambda segs, ids: (asked.extend(ids), original(segs, ids))[1]
+    feedback = resumed.plugins["feedback"]
+    if method == "erl-vlm":
+        original = feedback.rater.rate
+        feedback.rater.rate = lambda segs, ids: (asked.extend(ids), original(segs, ids))[1]
+    else:
+        original = feedback.teacher.label
+        feedback.teacher.label = lambda pairs: (asked.extend(pairs), original(pairs))[1]
     resumed.run()
-    assert asked == [] and len(RatingStore(part.run_dir / "preferences.sqlite")) == stored == 18
+    budget = {"rl-vlm-f": 12, "prefvlm": 24, "erl-vlm": 18}[method]
+    assert asked == [] and len(store) == stored == budget  # every replayed query was found in the store
     for a, b in zip(full.sac.actor.parameters(), resumed.sac.actor.parameters(), strict=True):
-        assert torch.equal(a, b)
+        assert torch.equal(a, b)  # and trained on exactly the labels the unbroken run had at each session
 
 
 def test_methods_lists_every_baseline(capsys):
