@@ -148,3 +148,22 @@ def test_llm_proposer_falls_back_to_single_calls_when_n_is_rejected(tmp_path):
         assert all(r["temperature"] >= 0.7 for r in server.requests)
     finally:
         server.close()
+
+
+def test_offline_proposer_never_writes_two_components_of_one_name():
+    from corerl.rewards.program import compile_reward_program
+    from corerl.rewards.proposers import OfflineProposer, PolicyFeedback
+    from corerl.tasks import task_spec
+
+    spec = task_spec("metaworld/sweep-into")
+    proposer = OfflineProposer(0)
+    best = proposer.propose(spec, None, None, 1)[0]
+    feedback = PolicyFeedback(10, {}, 0.0)
+    for _ in range(60):  # many mutation rounds: "full" turns an axis component into one that may already exist
+        sources = proposer.propose(spec, best, feedback, 4)
+        for source in sources:
+            names = [line.split(" = ")[0].strip() for line in source.splitlines() if "_weight = " in line]
+            assert len(names) == len(set(names))
+        best = sources[0]
+    program = compile_reward_program(best)
+    program.close()

@@ -143,6 +143,10 @@ class OfflineProposer:
         return [(a, b) for i, a in enumerate(points) for b in points[i + 1 :]]
 
     def _normalise(self, components: list[_Component]) -> list[_Component]:
+        merged: dict[str, _Component] = {}  # two components of one name (a mutation can make them) become one
+        for c in components:
+            merged[c.name] = replace(merged[c.name], weight=merged[c.name].weight + c.weight) if c.name in merged else c
+        components = list(merged.values())
         positive = sum(c.weight for c in components if c.kind != "effort")
         scale = 1.0 / positive if positive > 1.0 else 1.0
         out = []
