@@ -54,12 +54,11 @@ def _weights(blob: bytes | None) -> np.ndarray | None:
     return None if blob is None else np.frombuffer(blob, dtype=np.float64).copy()
 
 
-class PreferenceStore:
-    """Append-only store of labelled pairs.
+class _Store:
+    """One sqlite table of labels keyed by query id, committed row by row (WAL), with an in-memory cache."""
 
-    Args:
-        path: sqlite file (created).
-    """
+    table = ""
+    columns = ""
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
@@ -67,16 +66,31 @@ class PreferenceStore:
         self._db = sqlite3.connect(self.path, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute(
-            "CREATE TABLE IF NOT EXISTS labels (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
-            "y REAL, source TEXT, w0 BLOB, w1 BLOB, scores TEXT, first BLOB, second BLOB, step INTEGER)"
+            f"CREATE TABLE IF NOT EXISTS {self.table} (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
+            f"{self.columns}, step INTEGER)"
         )
-        self._cache: list[tuple[SegmentPair, Preference, int]] | None = None
+        self._cache: list | None = None
 
     def __len__(self) -> int:
-        return self._db.execute("SELECT COUNT(*) FROM labels").fetchone()[0]
+        return self._db.execute(f"SELECT COUNT(*) FROM {self.table}").fetchone()[0]
 
     def __contains__(self, query_id: str) -> bool:
-        return self._db.execute("SELECT 1 FROM labels WHERE query_id = ?", (query_id,)).fetchone() is not None
+        return self._db.execute(f"SELECT 1 FROM {self.table} WHERE query_id = ?", (query_id,)).fetchone() is not None
+
+    def close(self) -> None:
+        """Close the database."""
+        self._db.close()
+
+
+class PreferenceStore(_Store):
+    """Append-only store of labelled pairs.
+
+    Args:
+        path: sqlite file (created).
+    """
+
+    table = "labels"
+    columns = "y REAL, source TEXT, w0 BLOB, w1 BLOB, scores TEXT, first BLOB, second BLOB"
 
     def add(self, pair: SegmentPair, preference: Preference, step: int = 0) -> None:
         """Persist one label (committed before this returns)."""
@@ -144,34 +158,16 @@ class PreferenceStore:
         no_pref = self._db.execute("SELECT COUNT(*) FROM labels WHERE y = 0.5").fetchone()[0]
         return {"labels": total, "comparable": total - no_pref, "no_preference": no_pref}
 
-    def close(self) -> None:
-        """Close the database."""
-        self._db.close()
 
-
-class RatingStore:
+class RatingStore(_Store):
     """Append-only store of absolute ratings of single segments (ERL-VLM), persisted as they arrive.
 
     Args:
         path: sqlite file (created; may be the preference store's file, the tables differ).
     """
 
-    def __init__(self, path: Path | str) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute(
-            "CREATE TABLE IF NOT EXISTS ratings (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
-            "rating INTEGER, source TEXT, segment BLOB, step INTEGER)"
-        )
-        self._cache: list[tuple[Segment, int, int]] | None = None
-
-    def __len__(self) -> int:
-        return self._db.execute("SELECT COUNT(*) FROM ratings").fetchone()[0]
-
-    def __contains__(self, query_id: str) -> bool:
-        return self._db.execute("SELECT 1 FROM ratings WHERE query_id = ?", (query_id,)).fetchone() is not None
+    table = "ratings"
+    columns = "rating INTEGER, source TEXT, segment BLOB"
 
     def add(self, query_id: str, segment: Segment, rating: int, source: str, step: int = 0) -> None:
         """Persist one rating (committed before this returns)."""
@@ -193,7 +189,3 @@ class RatingStore:
         """Ratings in all and per class."""
         per = dict(self._db.execute("SELECT rating, COUNT(*) FROM ratings GROUP BY rating").fetchall())
         return {"labels": len(self), **{f"rating_{c}": int(per.get(c, 0)) for c in range(classes)}}
-
-    def close(self) -> None:
-        """Close the database."""
-        self._db.close()

@@ -23,7 +23,7 @@ from scipy.special import ndtri
 from corerl.config import RatingConfig, SimilarityConfig, TeacherConfig
 from corerl.errors import ConfigError
 from corerl.feedback.parse import RATING_NAMES, parse_image_preference, parse_rating
-from corerl.feedback.teachers import IMAGE_LEVEL_RATES, SimulatedVLM, Teacher, two_stage_queries
+from corerl.feedback.teachers import IMAGE_LEVEL_RATES, SeededStandIn, SimulatedVLM, Teacher, two_stage_queries
 from corerl.feedback.templates import load_prompt
 from corerl.types import NO_PREFERENCE, Preference, Segment, SegmentPair
 
@@ -137,13 +137,11 @@ def true_rating(progress: float, classes: int) -> int:
     return int(min(classes - 1, max(0, math.floor(progress * classes))))
 
 
-class SimulatedRater:
+class SimulatedRater(SeededStandIn):
     """Offline stand-in for a rating VLM: true progress of the rated frame + N(0, noise), binned into classes.
 
     Errors therefore fall on frames near a class boundary, as a VLM's would.
     """
-
-    offline = True
 
     def __init__(self, config: RatingConfig, seed: int) -> None:
         self.classes, self.noise = config.classes, config.noise
@@ -154,15 +152,6 @@ class SimulatedRater:
         """A rating of each segment's last frame (the simulated rater never fails)."""
         noisy = np.array([s.progress[-1] for s in segments]) + self.noise * self.rng.standard_normal(len(segments))
         return [true_rating(float(np.clip(p, 0.0, 1.0)), self.classes) for p in noisy]
-
-    def state_dict(self) -> dict:
-        return {"rng": self.rng.bit_generator.state}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.rng.bit_generator.state = state["rng"]
-
-    def usage(self) -> dict:
-        return {"images_sent": 0, "tokens": 0, "cost_usd": 0.0}
 
 
 class RatingVLMTeacher(_FrameVLM):
@@ -220,14 +209,12 @@ def rating_teacher(config: TeacherConfig, rating: RatingConfig, seed: int, task=
 
 
 # -- similarity preferences (PrefVLM) ------------------------------------------------------------------------------
-class SimulatedSimilarity:
+class SimulatedSimilarity(SeededStandIn):
     """Offline stand-in for a VLM's per-frame image-text similarity: a Gaussian copula of true progress.
 
     ``score = r z(progress) + sqrt(1 - r^2) noise`` with ``r = 2 sin(pi rho / 6)`` gives Spearman rho with progress
     when progress is spread evenly over [0, 1]; ``rho`` is ``similarity.score_spearman``.
     """
-
-    offline = True
 
     def __init__(self, spearman: float, seed: int) -> None:
         self.r = 2 * math.sin(math.pi * spearman / 6)
@@ -237,12 +224,6 @@ class SimulatedSimilarity:
     def scores(self, segment: Segment) -> np.ndarray:
         z = ndtri(np.clip(segment.progress, 1e-3, 1 - 1e-3))
         return self.r * z + math.sqrt(1 - self.r**2) * self.rng.standard_normal(len(z))
-
-    def state_dict(self) -> dict:
-        return {"rng": self.rng.bit_generator.state}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.rng.bit_generator.state = state["rng"]
 
 
 class CheckpointSimilarity:

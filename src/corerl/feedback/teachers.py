@@ -221,19 +221,11 @@ class SimulatedVLM:
         return out
 
 
-class ScriptedTeacher:
-    """B-Pref's scripted teacher on the benchmark's dense reward of each step.
-
-    Applied in B-Pref's order: skip, equal, myopic discount, rational or Bradley-Terry(beta) label, mistake.
-    The margin that scales the skip/equal thresholds is the mean segment return of the batch, used once.
-    """
+class SeededStandIn:
+    """What every offline stand-in shares: a seeded generator saved in checkpoints, and nothing sent anywhere."""
 
     offline = True
-
-    def __init__(self, config: TeacherConfig, seed: int) -> None:
-        self.config = config
-        self.rng = np.random.default_rng(seed)
-        self.name = "scripted"
+    rng: np.random.Generator
 
     def state_dict(self) -> dict:
         """Generator state."""
@@ -246,6 +238,19 @@ class ScriptedTeacher:
     def usage(self) -> dict:
         """Nothing is sent anywhere."""
         return {"images_sent": 0, "tokens": 0, "cost_usd": 0.0}
+
+
+class ScriptedTeacher(SeededStandIn):
+    """B-Pref's scripted teacher on the benchmark's dense reward of each step.
+
+    Applied in B-Pref's order: skip, equal, myopic discount, rational or Bradley-Terry(beta) label, mistake.
+    The margin that scales the skip/equal thresholds is the mean segment return of the batch, used once.
+    """
+
+    def __init__(self, config: TeacherConfig, seed: int) -> None:
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+        self.name = "scripted"
 
     def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
         """Label every pair, or None where B-Pref's skip rule drops it."""

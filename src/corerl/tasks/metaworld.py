@@ -9,7 +9,7 @@ from functools import cache
 import numpy as np
 
 from corerl.tasks.base import ObservationSlice, RewardInfo, StepResult, TaskSpec
-from corerl.tasks.render import ROBOT_GEOM_GROUP, CameraSpec, SceneRenderer
+from corerl.tasks.render import ROBOT_GEOM_GROUP, CameraSpec, SceneRenderer, load_sim_state, sim_state_of
 
 EPISODE_LENGTH = 500
 
@@ -308,8 +308,7 @@ class MetaWorldTask:
         return self._renderer(size).render(self.env.data, self.spec.camera, hide_robot)
 
     def sim_state(self) -> np.ndarray:
-        d = self.env.data
-        return np.concatenate([d.qpos, d.qvel, d.mocap_pos.ravel(), d.mocap_quat.ravel()])
+        return sim_state_of(self.env.data)
 
     def episode_state(self) -> np.ndarray:
         m = self.env.model
@@ -334,12 +333,7 @@ class MetaWorldTask:
         live = self.episode_state()
         self._set_episode_state(episode_state)
         try:
-            nq, nv, nm = m.nq, m.nv, m.nmocap
-            d.qpos[:] = sim_state[:nq]
-            d.qvel[:] = sim_state[nq : nq + nv]
-            d.mocap_pos[:] = sim_state[nq + nv : nq + nv + 3 * nm].reshape(nm, 3)
-            d.mocap_quat[:] = sim_state[nq + nv + 3 * nm :].reshape(nm, 4)
-            mujoco.mj_forward(m, d)
+            load_sim_state(m, d, sim_state)
             return self._renderer(size).render(d, self.spec.camera, hide_robot)
         finally:
             self._set_episode_state(live)

@@ -115,3 +115,20 @@ class SceneRenderer:
         flags[rnd.mjRND_REFLECTION] = 0
         flags[rnd.mjRND_SKYBOX] = 0
         return self._renderer.render()
+
+
+def sim_state_of(data) -> np.ndarray:
+    """Per-step simulator state that re-renders a step exactly: qpos, qvel, mocap positions and orientations."""
+    return np.concatenate([data.qpos, data.qvel, data.mocap_pos.ravel(), data.mocap_quat.ravel()])
+
+
+def load_sim_state(model, data, state: np.ndarray) -> None:
+    """Write :func:`sim_state_of`'s vector into ``data`` and recompute its kinematics."""
+    import mujoco
+
+    nq, nv, nm = model.nq, model.nv, model.nmocap
+    data.qpos[:] = state[:nq]
+    data.qvel[:] = state[nq : nq + nv]
+    data.mocap_pos[:] = state[nq + nv : nq + nv + 3 * nm].reshape(nm, 3)
+    data.mocap_quat[:] = state[nq + nv + 3 * nm :].reshape(nm, 4)
+    mujoco.mj_forward(model, data)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from corerl.tasks.base import ObservationSlice, StepResult, TaskSpec
-from corerl.tasks.render import SceneRenderer
+from corerl.tasks.render import SceneRenderer, load_sim_state, sim_state_of
 
 VISUAL = """
   <visual>
@@ -49,8 +49,7 @@ class MujocoTask:
 
     # -- the Task interface --------------------------------------------------------------------------------------
     def sim_state(self) -> np.ndarray:
-        d = self.data
-        return np.concatenate([d.qpos, d.qvel, d.mocap_pos.ravel(), d.mocap_quat.ravel()])
+        return sim_state_of(self.data)
 
     def episode_state(self) -> np.ndarray:
         return self._episode_params().astype(np.float64)
@@ -73,12 +72,7 @@ class MujocoTask:
         live = self._episode_params()
         self._set_episode_params(episode_state)
         try:
-            nq, nv, nm = m.nq, m.nv, m.nmocap
-            d.qpos[:] = sim_state[:nq]
-            d.qvel[:] = sim_state[nq : nq + nv]
-            d.mocap_pos[:] = sim_state[nq + nv : nq + nv + 3 * nm].reshape(nm, 3)
-            d.mocap_quat[:] = sim_state[nq + nv + 3 * nm :].reshape(nm, 4)
-            mujoco.mj_forward(m, d)
+            load_sim_state(m, d, sim_state)
             return self._renderer(size).render(d, self.spec.camera, hide_robot)
         finally:
             self._set_episode_params(live)
