@@ -49,8 +49,10 @@ def table(runs: list[dict]) -> str:
         tasks += [task] if task not in tasks else []
         methods += [method] if method not in methods else []
         cells[(method, task)].append(_metric(s)[1])
-        for key in ("labels", "images_sent", "tokens", "cost_usd", "wall_hours"):
+        for key in ("labels", "tokens", "cost_usd", "wall_hours"):
             extra[method][key].append(float(s.get(key) or 0))
+        # images the labeler was shown (paper Table 3); runs of older versions only recorded images sent to an API
+        extra[method]["images"].append(float(s.get("images_queried", s.get("images_sent")) or 0))
     short = [t.split("/")[-1] for t in tasks]
     head = "| method | " + " | ".join(short) + " | labels | images | tokens | $ | hours |"
     lines = [head, "|" + "---|" * (len(tasks) + 6)]
@@ -62,7 +64,7 @@ def table(runs: list[dict]) -> str:
         e = extra[method]
         row += [
             f"{np.mean(e['labels']):.0f}",
-            f"{np.mean(e['images_sent']):.0f}",
+            f"{np.mean(e['images']):.0f}",
             f"{np.mean(e['tokens']):.0f}",
             f"{np.mean(e['cost_usd']):.4f}",
             f"{np.mean(e['wall_hours']):.3f}",
@@ -112,14 +114,14 @@ def plot(runs: list[dict], path: Path) -> Path:
                     label=f"{method} true progress at episode end",
                 )
             for r in group[:1]:
-                rows = [x for x in r["rows"] if x.get("formal_return") or x.get("residual_return")]
-                if rows:
-                    x = [int(x["step"]) for x in rows]
-                    f = np.array([float(x["formal_return"] or 0) for x in rows])
-                    res = np.array([float(x["residual_return"] or 0) for x in rows])
-                    bottom.plot(x, f, label=f"{method}: formal", lw=1)
-                    bottom.plot(x, res, label=f"{method}: residual", lw=1)
-                    bottom.plot(x, f + res, label=f"{method}: sum", lw=1.5)
+                parts = [k for k in ("formal", "residual") if any(x.get(f"{k}_return") for x in r["rows"])]
+                if parts:  # only the components the method has; the sum only when it has both
+                    x = [int(row["step"]) for row in r["rows"]]
+                    values = {k: np.array([float(row[f"{k}_return"] or 0) for row in r["rows"]]) for k in parts}
+                    for k in parts:
+                        bottom.plot(x, values[k], label=f"{method}: {k}", lw=1)
+                    if len(parts) == 2:
+                        bottom.plot(x, values["formal"] + values["residual"], label=f"{method}: sum", lw=1.5)
         top.set_title(task)
         top.set_ylabel("eval success / progress (%)")
         top.set_ylim(-5, 105)
