@@ -23,7 +23,14 @@ from scipy.special import ndtri
 from corerl.config import RatingConfig, SimilarityConfig, TeacherConfig
 from corerl.errors import ConfigError
 from corerl.feedback.parse import RATING_NAMES, parse_image_preference, parse_rating
-from corerl.feedback.teachers import IMAGE_LEVEL_RATES, SeededStandIn, SimulatedVLM, Teacher, two_stage_queries
+from corerl.feedback.teachers import (
+    IMAGE_LEVEL_RATES,
+    SeededStandIn,
+    SimulatedVLM,
+    Teacher,
+    client_usage,
+    two_stage_queries,
+)
 from corerl.feedback.templates import load_prompt
 from corerl.types import NO_PREFERENCE, Preference, Segment, SegmentPair
 
@@ -32,17 +39,6 @@ def _client(config: TeacherConfig, run_dir: Path, name: str):
     from corerl.feedback.client import ChatClient
 
     return ChatClient(config.provider, run_dir / "query_cache.sqlite", run_dir / name / "requests.jsonl")
-
-
-def _usage(client) -> dict:
-    u = client.usage
-    return {
-        "images_sent": u.images_sent,
-        "tokens": u.prompt_tokens + u.completion_tokens,
-        "cost_usd": round(u.cost_usd, 6),
-        "requests": u.requests,
-        "cache_hits": u.cache_hits,
-    }
 
 
 class _FrameVLM:
@@ -71,7 +67,7 @@ class _FrameVLM:
         self.failures = dict(state["failures"])
 
     def usage(self) -> dict:
-        return _usage(self.client)
+        return client_usage(self.client)
 
 
 class ImageVLMTeacher(_FrameVLM):

@@ -322,14 +322,7 @@ class VideoVLMTeacher:
 
     def usage(self) -> dict:
         """Images, tokens and dollars of the client so far."""
-        u = self.client.usage
-        return {
-            "images_sent": u.images_sent,
-            "tokens": u.prompt_tokens + u.completion_tokens,
-            "cost_usd": round(u.cost_usd, 6),
-            "requests": u.requests,
-            "cache_hits": u.cache_hits,
-        }
+        return client_usage(self.client)
 
     def _clip(self, segment) -> list[np.ndarray]:
         from corerl.types import frame_positions
@@ -398,6 +391,18 @@ class VideoVLMTeacher:
             self.failures,
             self.log_path,
         )
+
+
+def client_usage(client) -> dict:
+    """A VLM teacher's usage for ``summary.json``: images, tokens, dollars, requests, cache hits."""
+    u = client.usage
+    return {
+        "images_sent": u.images_sent,
+        "tokens": u.prompt_tokens + u.completion_tokens,
+        "cost_usd": round(u.cost_usd, 6),
+        "requests": u.requests,
+        "cache_hits": u.cache_hits,
+    }
 
 
 def two_stage_queries(client, items, query_ids, first, second, parse, failures: dict, log_path: Path | None) -> list:
