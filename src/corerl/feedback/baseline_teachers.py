@@ -28,7 +28,7 @@ from corerl.feedback.teachers import (
     SeededStandIn,
     SimulatedVLM,
     Teacher,
-    client_usage,
+    VLMLabeler,
     two_stage_queries,
 )
 from corerl.feedback.templates import load_prompt
@@ -41,33 +41,11 @@ def _client(config: TeacherConfig, run_dir: Path, name: str):
     return ChatClient(config.provider, run_dir / "query_cache.sqlite", run_dir / name / "requests.jsonl")
 
 
-class _FrameVLM:
-    """Shared parts of the single-frame VLM labelers: client, re-rendering, failure counts, usage."""
-
-    offline = False
-
-    def __init__(self, client, task, log_path: Path | None) -> None:
-        self.client, self.task, self.spec, self.log_path = client, task, task.spec, log_path
-        self.failures = {"request": 0, "parse": 0}
-        self._checked = not client.config.check_images
+class _FrameVLM(VLMLabeler):
+    """The single-frame labelers' frame: the segment's last step, re-rendered at the VLM size."""
 
     def _frame(self, segment: Segment) -> np.ndarray:
-        """The segment's last step re-rendered at the VLM size from its saved simulator state."""
         return self.task.render_state(segment.sim_states[-1], segment.episode_state, self.spec.vlm_image_size)
-
-    def _check(self) -> None:
-        if not self._checked:
-            self.client.check_images()
-            self._checked = True
-
-    def state_dict(self) -> dict:
-        return {"failures": dict(self.failures)}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.failures = dict(state["failures"])
-
-    def usage(self) -> dict:
-        return client_usage(self.client)
 
 
 class ImageVLMTeacher(_FrameVLM):
@@ -104,7 +82,7 @@ class ImageVLMTeacher(_FrameVLM):
 
     def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
         """Label every pair; failed or unreadable queries give None."""
-        self._check()
+        self._check_images()
         ids = [p.query_id for p in pairs]
         return two_stage_queries(
             self.client, pairs, ids, self.analysis_message, self.label_message, self._parse, self.failures,
@@ -184,7 +162,7 @@ class RatingVLMTeacher(_FrameVLM):
 
     def rate(self, segments: Sequence[Segment], query_ids: Sequence[str]) -> list[int | None]:
         """A rating per segment; failed or unreadable queries give None (never a rating)."""
-        self._check()
+        self._check_images()
         return two_stage_queries(
             self.client, segments, list(query_ids), self.analysis_message, self.label_message, self._parse,
             self.failures, self.log_path,

@@ -282,7 +282,41 @@ class ScriptedTeacher(SeededStandIn):
         return out
 
 
-class VideoVLMTeacher:
+class VLMLabeler:
+    """What every real-VLM labeler shares: the client, a task to re-render frames, failure counts, usage.
+
+    Args:
+        client: The VLM client.
+        task: A task instance used only to re-render saved states.
+        log_path: JSONL file receiving one record per query (the answer or the failure).
+    """
+
+    offline = False
+
+    def __init__(self, client, task, log_path: Path | None = None) -> None:
+        self.client, self.task, self.spec, self.log_path = client, task, task.spec, log_path
+        self.failures = {"request": 0, "parse": 0}
+        self._checked = not client.config.check_images
+
+    def _check_images(self) -> None:
+        if not self._checked:
+            self.client.check_images()
+            self._checked = True
+
+    def state_dict(self) -> dict:
+        """Failure counts (answers themselves live in the query cache)."""
+        return {"failures": dict(self.failures)}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.failures = dict(state["failures"])
+
+    def usage(self) -> dict:
+        """Images, tokens and dollars of the client so far."""
+        return client_usage(self.client)
+
+
+class VideoVLMTeacher(VLMLabeler):
     """CoRe's video-level labeler (paper eq. 4) on a real VLM through :class:`~corerl.feedback.client.ChatClient`.
 
     Stage 1 sends the task description, start image, goal image and clips A and B (``frames_per_clip`` frames
@@ -299,30 +333,11 @@ class VideoVLMTeacher:
         log_path: JSONL file receiving one record per query (decision, scores or the failure).
     """
 
-    offline = False
-
     def __init__(self, client, task, start_image, goal_image, frames_per_clip: int = 3, log_path: Path | None = None):
-        self.client = client
-        self.task = task
-        self.spec = task.spec
+        super().__init__(client, task, log_path)
         self.start_image, self.goal_image = start_image, goal_image
         self.frames = frames_per_clip
         self.name = f"vlm:{client.model}"
-        self.log_path = log_path
-        self.failures = {"request": 0, "parse": 0}
-        self._checked = not client.config.check_images
-
-    def state_dict(self) -> dict:
-        """Failure counts (answers themselves live in the query cache)."""
-        return {"failures": dict(self.failures)}
-
-    def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict`."""
-        self.failures = dict(state["failures"])
-
-    def usage(self) -> dict:
-        """Images, tokens and dollars of the client so far."""
-        return client_usage(self.client)
 
     def _clip(self, segment) -> list[np.ndarray]:
         from corerl.types import frame_positions
@@ -378,9 +393,7 @@ class VideoVLMTeacher:
 
     def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
         """Query both stages for every pair concurrently; failures become None (counted, logged)."""
-        if not self._checked:
-            self.client.check_images()
-            self._checked = True
+        self._check_images()
         return two_stage_queries(
             self.client,
             pairs,

@@ -4,17 +4,9 @@ from corerl.methods.base import Method
 
 
 def _build(trainer):
-    from corerl.modules import FormalRewardModule
+    from corerl.modules import codegen_reward
 
-    cfg = trainer.config
-    FormalRewardModule(
-        trainer,
-        refinements=0,
-        style="eureka",
-        fc_iterations=cfg.frm.searches,
-        candidate_steps=cfg.codegen.candidate_steps,
-        clip=cfg.codegen.clip,
-    )
+    codegen_reward(trainer, "eureka")
     return []
 
 

@@ -4,19 +4,11 @@ from corerl.methods.base import Method
 
 
 def _build(trainer):
-    from corerl.modules import FormalRewardModule
+    from corerl.modules import codegen_reward
     from corerl.rewards.text_feedback import critique_reflection, human_reflection
 
-    cfg = trainer.config
-    FormalRewardModule(
-        trainer,
-        refinements=0,
-        style="text2reward",
-        fc_iterations=cfg.frm.searches,
-        candidate_steps=cfg.codegen.candidate_steps,
-        reflection=human_reflection if cfg.codegen.feedback == "human" else critique_reflection,
-        clip=cfg.codegen.clip,
-    )
+    human = trainer.config.codegen.feedback == "human"
+    codegen_reward(trainer, "text2reward", human_reflection if human else critique_reflection)
     return []
 
 

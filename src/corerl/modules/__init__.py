@@ -13,7 +13,7 @@ import json
 from typing import TYPE_CHECKING
 
 from corerl.modules.feedback import model_inputs, shared_feedback
-from corerl.modules.formal import FormalRewardModule, statistics_reflection, task_completion
+from corerl.modules.formal import FormalRewardModule, codegen_reward, statistics_reflection, task_completion
 from corerl.modules.rating import RatingRewardModule
 from corerl.modules.residual import ResidualRewardModule
 
@@ -24,6 +24,7 @@ __all__ = [
     "FormalRewardModule",
     "RatingRewardModule",
     "ResidualRewardModule",
+    "codegen_reward",
     "model_inputs",
     "plugin_summaries",
     "shared_feedback",

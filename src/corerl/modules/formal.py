@@ -215,3 +215,17 @@ def task_completion(trainer: Trainer, program: RewardProgram, steps: int, index:
     run.reward_sources["formal"] = _program_source(run, ref, cfg.frm.clip)
     summary = run.run()
     return float(summary["final_eval_success"]), float(run.last_eval_progress), run
+
+
+def codegen_reward(trainer: Trainer, style: str, reflection=None) -> FormalRewardModule:
+    """Eureka / Text2Reward: ``frm.searches`` task-completion searches before training, no preference searches."""
+    cfg = trainer.config
+    return FormalRewardModule(
+        trainer,
+        refinements=0,
+        style=style,
+        fc_iterations=cfg.frm.searches,
+        candidate_steps=cfg.codegen.candidate_steps,
+        reflection=reflection,
+        clip=cfg.codegen.clip,
+    )
