@@ -112,3 +112,40 @@ def test_tanh_gaussian_log_prob_matches_torch_distributions():
     expected = (base.log_prob(pre) - torch.log1p(-torch.tanh(pre).pow(2) + 1e-12)).sum(-1)
     torch.testing.assert_close(log_prob, expected, atol=1e-4, rtol=1e-4)
     assert torch.all(action.abs() < 1)
+
+
+def test_precision_choice_maps_to_an_autocast_dtype(monkeypatch):
+    from corerl.rl import sac as sac_module
+
+    assert sac_module.autocast_dtype("float32", CPU) is None
+    assert sac_module.autocast_dtype("bfloat16", CPU) is torch.bfloat16
+    monkeypatch.setattr(sac_module, "cpu_has_amx", lambda: False)
+    assert sac_module.autocast_dtype("auto", CPU) is None
+    monkeypatch.setattr(sac_module, "cpu_has_amx", lambda: True)
+    assert sac_module.autocast_dtype("auto", CPU) is torch.bfloat16
+
+
+def test_bfloat16_update_keeps_float32_outputs_and_tracks_the_float32_update():
+    fp32, bf16 = _sac(), _sac(precision="bfloat16")
+    bf16.actor.load_state_dict(fp32.actor.state_dict())
+    bf16.critic.load_state_dict(fp32.critic.state_dict())
+    batch = _batch(fp32)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        q = bf16.critic(batch.obs, batch.action)
+        mean, log_std = bf16.actor._mean_log_std(batch.obs)
+        x = torch.cat([batch.obs, batch.action], -1).expand(2, -1, -1)
+        hidden = torch.relu(bf16.critic.net.layers[0](x))
+    assert q.dtype == mean.dtype == log_std.dtype == torch.float32  # output layers run in full precision
+    assert hidden.dtype == torch.bfloat16  # hidden matmuls in bf16
+    q32 = fp32.critic(batch.obs, batch.action)
+    assert (q - q32).abs().max() < 0.02 * q32.abs().max() + 1e-3
+    before = [p.clone() for p in fp32.critic.parameters()]
+    out32, out16 = fp32.update(batch), bf16.update(batch)
+    assert all(v.dtype == torch.float32 and torch.isfinite(v) for v in out16.values())
+    assert all(p.dtype == torch.float32 for p in bf16.critic.parameters())
+    for b, p32, p16 in zip(before, fp32.critic.parameters(), bf16.critic.parameters(), strict=True):
+        step32, step16 = p32 - b, p16 - b
+        # Adam's first step is lr * sign(grad) where the gradient is clear; bf16 must move the same way
+        agree = (torch.sign(step32) == torch.sign(step16)).float().mean()
+        assert agree > 0.9
+    assert float(out16["critic_loss"]) == pytest.approx(float(out32["critic_loss"]), rel=0.05)

@@ -43,6 +43,10 @@ class SACConfig:
     """Lower bound of the actor's log standard deviation."""
     log_std_max: float = 2.0
     """Upper bound of the actor's log standard deviation."""
+    precision: str = "float32"
+    """Matmul precision of the gradient update: float32; bfloat16 (autocast: the hidden layers' matmuls run in bf16,
+    while each network's output layer, the losses, the parameters and Adam stay float32); or auto (bfloat16 on a CPU
+    with AMX tiles or a CUDA GPU that supports bf16, float32 elsewhere). Acting and evaluation always run in float32."""
 
 
 @dataclass
@@ -496,6 +500,7 @@ def validate(config: Any) -> Any:
         ("CodegenConfig", "feedback"): ("critique", "human"),
         ("ProviderConfig", "provider"): ("openai", "gemini", "vllm", "sglang", "ollama", "llamacpp"),
         ("ProviderConfig", "cache"): ("use", "replay", "off"),
+        ("SACConfig", "precision"): ("float32", "bfloat16", "auto"),
     }
     for (cls, name), valid in choices.items():
         if type(config).__name__ == cls and getattr(config, name) not in valid:

@@ -8,6 +8,15 @@ import torch
 from torch import nn
 
 
+def full_precision(layer: nn.Module, x: torch.Tensor, *args) -> torch.Tensor:
+    """``layer(x, *args)`` in float32 even inside an autocast region, so that outputs feeding a loss keep full
+    precision (a Q-value near 500 has a resolution of 2 in bf16)."""
+    if torch.is_autocast_enabled(x.device.type):
+        with torch.autocast(x.device.type, enabled=False):
+            return layer(x.float(), *args)
+    return layer(x, *args)
+
+
 class EnsembleLinear(nn.Module):
     """``members`` independent linear layers evaluated in one batched matmul: ``[E, B, in] -> [E, B, out]``."""
 
@@ -41,12 +50,9 @@ class EnsembleMLP(nn.Module):
         """
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.members, -1, -1)
-        last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):
-            x = layer(x, detach)
-            if i < last:
-                x = torch.relu(x)
-        return x
+        for layer in self.layers[:-1]:
+            x = torch.relu(layer(x, detach))
+        return full_precision(self.layers[-1], x, detach)
 
 
 class TwinCritic(nn.Module):
@@ -78,7 +84,8 @@ class TanhGaussianActor(nn.Module):
         self.log_std_max = log_std_max
 
     def _mean_log_std(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        hidden = self.net[:-1](obs)
+        mean, log_std = full_precision(self.net[-1], hidden).chunk(2, dim=-1)
         log_std = torch.tanh(log_std)  # squash into [min, max] as BPref/PEBBLE
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
         return mean, log_std

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import functools
 
 import torch
 
@@ -16,6 +18,26 @@ def _adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), fused=True)
     except (RuntimeError, TypeError):  # fused kernels missing for this device/build
         return torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), foreach=True)
+
+
+@functools.cache
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX bf16 tiles (oneDNN then runs bf16 matmuls ~5x faster than float32)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("flags") and " amx_bf16" in line for line in f)
+    except OSError:
+        return False
+
+
+def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of ``SACConfig.precision`` on ``device``, or None for plain float32."""
+    if precision == "float32":
+        return None
+    if precision == "auto":
+        fast = cpu_has_amx() if device.type == "cpu" else device.type == "cuda" and torch.cuda.is_bf16_supported()
+        return torch.bfloat16 if fast else None
+    return torch.bfloat16
 
 
 class SAC:
@@ -51,6 +73,12 @@ class SAC:
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self.updates = 0
+        self.autocast_dtype = autocast_dtype(config.precision, device)
+
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        if self.autocast_dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.autocast_dtype)
 
     def reset_critic(self, seed: int) -> None:
         """Fresh critics initialised from ``seed``, their targets and optimiser (PEBBLE, after pre-training)."""
@@ -77,17 +105,18 @@ class SAC:
         """One gradient step on critics, actor and temperature. Returns detached scalar tensors (no sync)."""
         cfg = self.config
         alpha = self.log_alpha.exp().detach()
-        with torch.no_grad():
-            next_action, next_log_prob = self.actor.sample(batch.next_obs, self._noise(batch.action.shape))
-            next_q = self.critic_target(batch.next_obs, next_action).min(0).values - alpha * next_log_prob
-            target_q = batch.reward + cfg.gamma * batch.not_done * next_q
-        q = self.critic(batch.obs, batch.action)
-        critic_loss = (q - target_q).pow(2).mean(-1).sum()
+        with self._autocast():
+            with torch.no_grad():
+                next_action, next_log_prob = self.actor.sample(batch.next_obs, self._noise(batch.action.shape))
+                next_q = self.critic_target(batch.next_obs, next_action).min(0).values - alpha * next_log_prob
+                target_q = batch.reward + cfg.gamma * batch.not_done * next_q
+            q = self.critic(batch.obs, batch.action)
+            critic_loss = (q - target_q).pow(2).mean(-1).sum()
 
-        action, log_prob = self.actor.sample(batch.obs, self._noise(batch.action.shape))
-        q_pi = self.critic(batch.obs, action, detach=True).min(0).values
-        actor_loss = (alpha * log_prob - q_pi).mean()
-        alpha_loss = (self.log_alpha.exp() * (-log_prob.detach() - self.target_entropy)).mean()
+            action, log_prob = self.actor.sample(batch.obs, self._noise(batch.action.shape))
+            q_pi = self.critic(batch.obs, action, detach=True).min(0).values
+            actor_loss = (alpha * log_prob - q_pi).mean()
+            alpha_loss = (self.log_alpha.exp() * (-log_prob.detach() - self.target_entropy)).mean()
 
         for optim in (self.critic_optim, self.actor_optim, self.alpha_optim):
             optim.zero_grad(set_to_none=True)
