@@ -65,12 +65,14 @@ def test_train_writes_the_run_folder(tmp_path):
     assert (run / "eval_step1000.json").exists()
 
 
-def test_resume_continues_exactly(tmp_path):
-    full = Trainer(_smoke(steps=1500), tmp_path / "full")
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_resume_continues_exactly(tmp_path, precision):
+    sac = {"sac": {"precision": precision}}
+    full = Trainer(_smoke(steps=1500, **sac), tmp_path / "full")
     full.run()
-    part = Trainer(_smoke(steps=1500), tmp_path / "part")
+    part = Trainer(_smoke(steps=1500, **sac), tmp_path / "part")
     part.run(until=1000)  # a "killed" run: its last checkpoint is at step 1000
-    resumed = Trainer(_smoke(steps=1500), tmp_path / "part", resume=True)
+    resumed = Trainer(_smoke(steps=1500, **sac), tmp_path / "part", resume=True)
     assert resumed.step == 1000
     resumed.run()
     for a, b in zip(full.sac.actor.parameters(), resumed.sac.actor.parameters(), strict=True):

@@ -369,6 +369,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "erlvlm": {"query_every": 2_500, "max_feedback": 550},
         "prefvlm": {"query_every": 2_500, "max_feedback": 2_400},
         "codegen": {"candidate_steps": 500},
+        "sac": {"precision": "auto"},
     },
     "cloth": {
         "steps": 15_000,
