@@ -130,13 +130,16 @@ def test_bfloat16_update_keeps_float32_outputs_and_tracks_the_float32_update():
     bf16.actor.load_state_dict(fp32.actor.state_dict())
     bf16.critic.load_state_dict(fp32.critic.state_dict())
     batch = _batch(fp32)
+    seen = {"critic": [], "actor": []}
+    for name, layers in (("critic", bf16.critic.net.layers), ("actor", bf16.actor.net[::2])):
+        for layer in layers:
+            layer.register_forward_hook(lambda m, i, o, name=name: seen[name].append(o.dtype))
     with torch.autocast("cpu", dtype=torch.bfloat16):
         q = bf16.critic(batch.obs, batch.action)
         mean, log_std = bf16.actor._mean_log_std(batch.obs)
-        x = torch.cat([batch.obs, batch.action], -1).expand(2, -1, -1)
-        hidden = torch.relu(bf16.critic.net.layers[0](x))
-    assert q.dtype == mean.dtype == log_std.dtype == torch.float32  # output layers run in full precision
-    assert hidden.dtype == torch.bfloat16  # hidden matmuls in bf16
+    assert q.dtype == mean.dtype == log_std.dtype == torch.float32
+    # input and output layers in full precision, the hidden-to-hidden matmul in bf16
+    assert seen["critic"] == seen["actor"] == [torch.float32, torch.bfloat16, torch.float32]
     q32 = fp32.critic(batch.obs, batch.action)
     assert (q - q32).abs().max() < 0.02 * q32.abs().max() + 1e-3
     before = [p.clone() for p in fp32.critic.parameters()]

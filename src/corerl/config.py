@@ -44,9 +44,10 @@ class SACConfig:
     log_std_max: float = 2.0
     """Upper bound of the actor's log standard deviation."""
     precision: str = "float32"
-    """Matmul precision of the gradient update: float32; bfloat16 (autocast: the hidden layers' matmuls run in bf16,
-    while each network's output layer, the losses, the parameters and Adam stay float32); or auto (bfloat16 on a CPU
-    with AMX tiles or a CUDA GPU that supports bf16, float32 elsewhere). Acting and evaluation always run in float32."""
+    """Matmul precision of the gradient update: float32; bfloat16 (autocast: the hidden-to-hidden matmuls run in bf16,
+    while each network's input and output layers, the losses, the parameters and Adam stay float32); or auto (bfloat16
+    on a CPU with AMX tiles or a CUDA GPU that supports bf16, float32 elsewhere). Acting and evaluation run in
+    float32."""
 
 
 @dataclass

@@ -9,8 +9,11 @@ from torch import nn
 
 
 def full_precision(layer: nn.Module, x: torch.Tensor, *args) -> torch.Tensor:
-    """``layer(x, *args)`` in float32 even inside an autocast region, so that outputs feeding a loss keep full
-    precision (a Q-value near 500 has a resolution of 2 in bf16)."""
+    """``layer(x, *args)`` in float32 even inside an autocast region.
+
+    Used for the input layer (a position near 0.9 m has a resolution of 4 mm in bf16) and the output layer (a
+    Q-value near 500 has a resolution of 2), so that only the hidden-to-hidden matmuls, most of the FLOPs, run in bf16.
+    """
     if torch.is_autocast_enabled(x.device.type):
         with torch.autocast(x.device.type, enabled=False):
             return layer(x.float(), *args)
@@ -50,7 +53,8 @@ class EnsembleMLP(nn.Module):
         """
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.members, -1, -1)
-        for layer in self.layers[:-1]:
+        x = torch.relu(full_precision(self.layers[0], x, detach))
+        for layer in self.layers[1:-1]:
             x = torch.relu(layer(x, detach))
         return full_precision(self.layers[-1], x, detach)
 
@@ -84,7 +88,7 @@ class TanhGaussianActor(nn.Module):
         self.log_std_max = log_std_max
 
     def _mean_log_std(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        hidden = self.net[:-1](obs)
+        hidden = self.net[1:-1](full_precision(self.net[0], obs))
         mean, log_std = full_precision(self.net[-1], hidden).chunk(2, dim=-1)
         log_std = torch.tanh(log_std)  # squash into [min, max] as BPref/PEBBLE
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
