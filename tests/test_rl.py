@@ -129,6 +129,7 @@ def test_bfloat16_update_keeps_float32_outputs_and_tracks_the_float32_update():
     fp32, bf16 = _sac(), _sac(precision="bfloat16")
     bf16.actor.load_state_dict(fp32.actor.state_dict())
     bf16.critic.load_state_dict(fp32.critic.state_dict())
+    bf16.critic_target.load_state_dict(fp32.critic_target.state_dict())
     batch = _batch(fp32)
     seen = {"critic": [], "actor": []}
     for name, layers in (("critic", bf16.critic.net.layers), ("actor", bf16.actor.net[::2])):
