@@ -28,6 +28,7 @@ def test_rrm_prints_rho_per_alpha(capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "alpha 5:" in out and "alpha 0:" in out
+    assert out.count("after 2 training sessions") == 2  # 40 labels, a session of 20 each, as in a run
 
 
 def test_report_renders_table_and_png(tmp_path, capsys):

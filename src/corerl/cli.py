@@ -131,7 +131,7 @@ def _build_parser() -> argparse.ArgumentParser:
     frm.add_argument("--iterations", type=int, default=5, help="searches")
     frm.add_argument("--candidates", type=int, default=4, help="candidates per search")
     _add_config_flags(frm, FormalConfig, prefix="frm.")
-    rrm = sub.add_parser("rrm", help="learn a residual reward from labelled rollouts; rho with true progress")
+    rrm = sub.add_parser("rrm", help="learn a residual reward from labelled rollouts, session by session; rho")
     _rollout_flags(rrm, pairs=500)
     rrm.add_argument("--kl-weights", default="5,0", help="comma-separated alphas to compare on the same labels")
     rrm.add_argument("--frame-size", type=int, default=48, help="frame side the reward model consumes")
@@ -201,7 +201,7 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
     for alpha, r in result["rho"].items():
         print(
             f"alpha {alpha:g}: Spearman rho with true progress along expert trajectories {r['spearman']:.3f} "
-            f"(train accuracy {r.get('accuracy', float('nan')):.3f})"
+            f"(train accuracy {r.get('accuracy', float('nan')):.3f} after {r['sessions']} training sessions)"
         )
     print("paper (Fig. 6, real VLM): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
 

@@ -119,7 +119,12 @@ def run_rrm(
     test_episodes: int = 10,
     out: Path | None = None,
 ) -> dict:
-    """Learn a residual reward per ``kl_weight`` on the same labels; Spearman rho along expert trajectories."""
+    """Learn a residual reward per ``kl_weight`` on the same labels; Spearman rho along expert trajectories.
+
+    The labels arrive in sessions of ``residual_config.queries_per_session`` and the model trains after each on all
+    labels so far (``max_epochs`` epochs at most), as in a training run, so that a 500-label measurement has the
+    training a 500-label run gives its reward model. ``queries_per_session = 0`` trains once on all labels.
+    """
     from corerl.analysis.reward_quality import reward_progress_spearman
     from corerl.rewards.residual import ResidualRewardModel
 
@@ -146,7 +151,10 @@ def run_rrm(
             "cpu",
             seed,
         )
-        stats = model.train(items)
+        session = residual_config.queries_per_session or max(len(items), 1)
+        for upto in range(min(session, len(items)), len(items) + session, session):
+            stats = model.train(items[: min(upto, len(items))])
+        stats["sessions"] = model.updates
         rho = reward_progress_spearman(lambda idx, m=model: m.reward(test.frames[idx]).numpy(), test)
         results["rho"][kl] = {"spearman": rho, **stats}
     return results
