@@ -52,6 +52,27 @@ def test_offline_proposer_is_deterministic_and_valid():
         program.close()
 
 
+def test_offline_programs_stay_within_the_formal_clip():
+    # Where hand, objects and target coincide and the gripper is open every term is at its maximum, its weight.
+    spec = task_spec("metaworld/drawer-open")
+    obs = np.zeros((1, 39))
+    obs[:, 3] = 1.0
+    highest = {}
+    for max_reward in (0.5, 1.0):
+        proposer = OfflineProposer(seed=5, max_reward=max_reward)
+        sources = proposer.propose(spec, None, None, 4)
+        sources += proposer.propose(spec, sources[0], PolicyFeedback(10, {}, 0.0), 4)
+        tops = []
+        for source in sources:
+            program = compile_reward_program(source)
+            tops.append(float(program(obs, np.zeros((1, 4)), np.zeros((1, 3)))[0][0]))
+            program.close()
+        highest[max_reward] = max(tops)
+    assert highest[0.5] <= 0.5 + 1e-3 < highest[1.0]  # above the clip a program's signal is lost
+    with pytest.raises(ValueError, match="max_reward"):
+        OfflineProposer(0, max_reward=0.0)
+
+
 class FixedProposer:
     name = "fixed"
 

@@ -63,6 +63,7 @@ class FormalRewardModule:
         clip: float | None = None,
     ) -> None:
         cfg = trainer.config.frm
+        clip = cfg.clip if clip is None else clip
         if cfg.proposer not in PROPOSERS:
             raise ConfigError(f"unknown proposer {cfg.proposer!r}; valid proposers: {', '.join(PROPOSERS)}")
         self.trainer = trainer
@@ -80,11 +81,11 @@ class FormalRewardModule:
             )
             proposer = LLMProposer(self.client, style)
         else:
-            proposer = OfflineProposer(trainer.config.seed + 31)
+            proposer = OfflineProposer(trainer.config.seed + 31, max_reward=clip)
         limits = SandboxLimits(cpu_s=cfg.cpu_s, wall_s=cfg.cpu_s * 1.5 + 5, memory_mb=cfg.memory_mb)
         self.search = FormalRewardSearch(trainer.spec, proposer, cfg.candidates, trainer.run_dir / "formal", limits)
         self._program: list[RewardProgram | None] = [None]
-        trainer.reward_sources["formal"] = _program_source(trainer, self._program, cfg.clip if clip is None else clip)
+        trainer.reward_sources["formal"] = _program_source(trainer, self._program, clip)
         trainer.plugins["formal"] = self
         self.init_steps_used = 0
 

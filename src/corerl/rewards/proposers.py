@@ -123,12 +123,21 @@ class OfflineProposer:
     action-effort term. Later candidates mutate the best one using the policy feedback: a flat component gets a
     new temperature or is dropped, a dominating one is scaled down, a missing one is added, weights and
     temperatures are jittered. Deterministic per seed.
+
+    Args:
+        seed: Seed of its choices.
+        max_reward: The positive weights sum to at most this, so that a program's reward never exceeds it. Pass the
+            clip the formal reward goes through: above the clip a program loses its signal, and a program whose
+            easy terms (hand height, gripper opening) already fill it leaves nothing for the task's own terms.
     """
 
     name = "offline"
 
-    def __init__(self, seed: int) -> None:
+    def __init__(self, seed: int, max_reward: float = 1.0) -> None:
+        if not max_reward > 0:
+            raise ValueError(f"max_reward must be positive, got {max_reward}")
         self.rng = np.random.default_rng(seed)
+        self.max_reward = float(max_reward)
         self._specs: dict[str, list[_Component]] = {}
 
     def _pairs(self, task: TaskSpec) -> list[tuple[str, str]]:
@@ -148,11 +157,12 @@ class OfflineProposer:
             merged[c.name] = replace(merged[c.name], weight=merged[c.name].weight + c.weight) if c.name in merged else c
         components = list(merged.values())
         positive = sum(c.weight for c in components if c.kind != "effort")
-        scale = 1.0 / positive if positive > 1.0 else 1.0
+        cap = self.max_reward * (1 - 1e-4)  # the sum of the printed weights must not round above max_reward
+        scale = cap / positive if positive > cap else 1.0
         out = []
         for c in components:
-            weight = c.weight * scale if c.kind != "effort" else min(c.weight, 0.2)
-            out.append(_Component(c.kind, c.a, c.b, round(weight, 4), round(c.temperature, 4), c.axis))
+            weight = math.floor(c.weight * scale * 1e4) / 1e4 if c.kind != "effort" else round(min(c.weight, 0.2), 4)
+            out.append(_Component(c.kind, c.a, c.b, weight, round(c.temperature, 4), c.axis))
         return out
 
     def _random(self, task: TaskSpec) -> list[_Component]:
