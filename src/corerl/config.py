@@ -148,7 +148,7 @@ class FormalConfig:
     feedback_episodes: int = 10
     """Recent training episodes the policy-feedback statistics cover."""
     clip: float = 0.5
-    """The formal reward is clipped to [-clip, clip] (paper: 0.5)."""
+    """The formal reward is clipped to [-clip, clip] (paper: 0.5); the offline proposer writes programs within it."""
     cpu_s: float = 20.0
     """Sandbox CPU seconds per reward-program call."""
     memory_mb: int = 2048
