@@ -1,5 +1,6 @@
 """Reward programs: extraction, the allow-list, the sandbox, batch = loop, output checks, hostile code."""
 
+import os
 import time
 
 import numpy as np
@@ -169,6 +170,34 @@ def test_a_killed_worker_is_replaced():
     with pytest.raises(RewardProgramError):
         program(obs_bad, act, target)
     assert program(obs, act, target)[0] == pytest.approx([0.5] * 4)  # a fresh worker answers
+
+
+def test_a_worker_lives_past_many_short_calls():
+    # Each call is far under the per-call CPU limit; together they pass it several times over. The worker used to
+    # lower its hard CPU limit per call and died (exit status 1) once it had used its first second.
+    source = code("s = 0\nfor i in range(1000000):\n    s += i\nreturn 0.5, {'a': 0.5}")
+    program = compile_reward_program(source, SandboxLimits(cpu_s=1, wall_s=5))
+    obs, act, target = batch(1)
+    worker_cpu = 0.0
+    for _ in range(200):
+        assert program(obs, act, target)[0] == pytest.approx([0.5])
+        with open(f"/proc/{program._worker.proc.pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        worker_cpu = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        if worker_cpu > 2.5:
+            break
+    assert worker_cpu > 2.5, worker_cpu  # one worker, more than twice its per-call limit in total
+    program.close()
+
+
+def test_a_timeout_is_reported_as_one():
+    source = code("if observation[0] > 100:\n    for i in range(10 ** 12):\n        pass\nreturn 0.5, {'a': 0.5}")
+    program = compile_reward_program(source, SandboxLimits(cpu_s=30, wall_s=3))
+    obs, act, target = batch(4)
+    obs[0, 0] = 1000.0
+    with pytest.raises(RewardProgramError, match="timed out"):
+        program(obs, act, target)
+    program.close()
 
 
 def test_worker_sees_no_environment_and_cannot_write_files(monkeypatch, tmp_path):

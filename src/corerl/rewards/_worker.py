@@ -151,13 +151,18 @@ def main() -> None:
         _write(stdout, {"ok": False, "error": f"{type(err).__name__}: {err}"})
         return
     mode = None
+    _, cpu_hard = resource.getrlimit(resource.RLIMIT_CPU)
     while True:
         header, payload = _read(stdin)
         if header is None:
             return
         used = resource.getrusage(resource.RUSAGE_SELF).ru_utime + resource.getrusage(resource.RUSAGE_SELF).ru_stime
         cpu = int(math.ceil(used + header["cpu_s"]))
-        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
+        if cpu_hard != resource.RLIM_INFINITY:
+            cpu = min(cpu, cpu_hard)
+        # Only the soft limit moves (SIGXCPU ends the call's program): a hard limit, once lowered, cannot be raised
+        # again without privileges, so lowering it per call killed every worker after its first second of CPU.
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu_hard))
         n, (d, a, t) = header["n"], header["dims"]
         flat = np.frombuffer(payload, dtype=np.float64)
         obs = flat[: n * d].reshape(n, d)

@@ -215,14 +215,14 @@ class _Worker:
             (size,) = struct.unpack("<I", head)
             reply = json.loads(self._read(size))
             body = self._read(int(reply.get("payload_bytes", 0)))
+        except TimeoutError:  # before OSError, its base class
+            self.kill()
+            raise RewardProgramError(f"reward program timed out (wall-clock limit {self.limits.wall_s:g} s)") from None
         except (BrokenPipeError, EOFError, struct.error, json.JSONDecodeError, OSError, ValueError):
             self.kill()
             code = self.proc.poll()
             why = "CPU time limit" if code == -24 else f"exit status {code}"
             raise RewardProgramError(f"reward program killed its worker ({why})") from None
-        except TimeoutError:
-            self.kill()
-            raise RewardProgramError(f"reward program timed out (wall-clock limit {self.limits.wall_s:g} s)") from None
         return reply, body
 
     def _read(self, n: int) -> bytes:
