@@ -160,7 +160,7 @@ def main() -> None:
         cpu = int(math.ceil(used + header["cpu_s"]))
         if cpu_hard != resource.RLIM_INFINITY:
             cpu = min(cpu, cpu_hard)
-        # Only the soft limit moves (SIGXCPU ends the call's program): a hard limit, once lowered, cannot be raised
+        # Only the soft limit moves (past it SIGXCPU ends the worker): a hard limit, once lowered, cannot be raised
         # again without privileges, so lowering it per call killed every worker after its first second of CPU.
         resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu_hard))
         n, (d, a, t) = header["n"], header["dims"]
