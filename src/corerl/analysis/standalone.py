@@ -152,8 +152,9 @@ def run_rrm(
             seed,
         )
         session = residual_config.queries_per_session or max(len(items), 1)
-        for upto in range(min(session, len(items)), len(items) + session, session):
-            stats = model.train(items[: min(upto, len(items))])
+        stats = {"pairs": 0}
+        for upto in range(session, len(items) + session, session):
+            stats = model.train(items[:upto])
         stats["sessions"] = model.updates
         rho = reward_progress_spearman(lambda idx, m=model: m.reward(test.frames[idx]).numpy(), test)
         results["rho"][kl] = {"spearman": rho, **stats}
