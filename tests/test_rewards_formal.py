@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from corerl.errors import RewardProgramError
 from corerl.rewards.formal import FormalRewardSearch, fp_scorer, preference_accuracy
 from corerl.rewards.program import compile_reward_program
 from corerl.rewards.proposers import LLMProposer, OfflineProposer, PolicyFeedback
@@ -187,4 +188,53 @@ def test_offline_proposer_never_writes_two_components_of_one_name():
             assert len(names) == len(set(names))
         best = sources[0]
     program = compile_reward_program(best)
+    program.close()
+
+
+def _formal_source_over(program, first_x=0.0, n=6):
+    import types
+
+    import torch
+
+    from corerl.modules.formal import _program_source
+
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0, 0.3, (n, 39))
+    obs[0, 0] = first_x
+    buffer = types.SimpleNamespace(next_obs=torch.as_tensor(obs), action=torch.as_tensor(rng.uniform(-1, 1, (n, 4))))
+    trainer = types.SimpleNamespace(buffer=buffer, spec=task_spec("metaworld/drawer-open"))
+    return _program_source(trainer, [program], clip=0.5), np.arange(n)
+
+
+def test_formal_reward_survives_one_dead_worker(caplog):
+    program = compile_reward_program(
+        "def reward_function(observation, action, target_pos):\n    return 0.75, {'a': 0.75}\n"
+    )
+    source, idx = _formal_source_over(program)
+    assert source(idx) == pytest.approx([0.5] * 6)  # clipped at the formal clip
+    worker = program._worker
+
+    def dies_mid_call(header, payload):  # as under the kernel's OOM killer: the process ends during the call
+        worker.proc.kill()
+        return type(worker).call(worker, header, payload)
+
+    worker.call = dies_mid_call
+    with caplog.at_level("WARNING", logger="corerl.modules.formal"):
+        assert source(idx) == pytest.approx([0.5] * 6)
+    assert "retrying once" in caplog.text and "killed its worker" in caplog.text
+    program.close()
+
+
+def test_formal_reward_that_fails_twice_ends_the_run(caplog):
+    program = compile_reward_program(
+        "def reward_function(observation, action, target_pos):\n"
+        "    if observation[0] > 100:\n        return observation[1000], {}\n    return 0.1, {'a': 0.1}\n"
+    )
+    source, idx = _formal_source_over(program, first_x=1000.0)
+    with (
+        caplog.at_level("WARNING", logger="corerl.modules.formal"),
+        pytest.raises(RewardProgramError, match="index 1000"),
+    ):
+        source(idx)
+    assert caplog.text.count("retrying once") == 1
     program.close()

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from corerl.errors import ConfigError
+from corerl.errors import ConfigError, RewardProgramError
 from corerl.methods.base import Hook, Method
 from corerl.modules.feedback import shared_feedback
 from corerl.rewards.formal import FormalRewardSearch, fp_scorer, policy_feedback, targets
@@ -18,9 +19,15 @@ from corerl.rewards.proposers import PROPOSERS, LLMProposer, OfflineProposer, Po
 if TYPE_CHECKING:
     from corerl.train import Trainer
 
+_log = logging.getLogger(__name__)
+
 
 def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], clip: float):
-    """Reward source ``indices -> formal reward`` from the program currently in ``program_ref[0]``."""
+    """Reward source ``indices -> formal reward`` from the program currently in ``program_ref[0]``.
+
+    A call that fails is tried once more on a fresh worker (a worker killed from outside, or a wall-clock limit
+    hit on a loaded machine, should not end a long run); a program that fails twice on the same batch ends it.
+    """
 
     def source(idx: np.ndarray) -> np.ndarray:
         program = program_ref[0]
@@ -28,7 +35,12 @@ def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], c
             return np.zeros(len(idx))
         buf = trainer.buffer
         obs = buf.next_obs[idx].cpu().numpy()
-        total, _ = program(obs, buf.action[idx].cpu().numpy(), targets(trainer.spec, obs))
+        args = (obs, buf.action[idx].cpu().numpy(), targets(trainer.spec, obs))
+        try:
+            total, _ = program(*args)
+        except RewardProgramError as err:
+            _log.warning("formal reward: %s; retrying once on a fresh worker", err)
+            total, _ = program(*args)
         return np.clip(total, -clip, clip)
 
     return source
