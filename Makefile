@@ -19,6 +19,7 @@ test: $(STAMP)
 	$(PY) -m pytest -m "not slow" -q
 
 test-all: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[dev,bench]"
 	$(PY) -m pytest -q
 
 lint: $(STAMP)

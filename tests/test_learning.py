@@ -43,3 +43,18 @@ def test_env_dense_sac_solves_drawer_open_within_200k_steps(tmp_path):
 @pytest.mark.slow
 def test_core_with_offline_stand_ins_solves_drawer_open_within_200k_steps(tmp_path):
     assert _best_success_within_200k("core", tmp_path / "run", seed=0) >= 0.8
+
+
+@pytest.mark.slow
+def test_corerl_sac_learns_drawer_open_as_well_as_sb3_sac(tmp_path):
+    pytest.importorskip("stable_baselines3")  # `make test-all` installs the bench extra
+    from corerl.bench import bench_learning
+
+    result = bench_learning(steps=200_000, seed=2, out=str(tmp_path / "bench"))
+    ours, theirs = result["corerl"], result["sb3"]
+    assert (
+        [c["step"] for c in ours["curve"]]
+        == [c["step"] for c in theirs["curve"]]
+        == list(range(10_000, 200_001, 10_000))
+    )
+    assert ours["best_success"] >= max(0.8, theirs["best_success"] - 0.1)

@@ -21,31 +21,45 @@ def sb3_sac(env, seed: int, steps: int, random_steps: int = 1000):
     )  # fmt: skip
 
 
-def evaluate(model, task_name: str, seed: int, episodes: int) -> float:
-    """Deterministic success rate on a separately seeded environment."""
-    env = gym_env(task_name, seed + 1_000_003)
-    wins = 0
+def evaluate(model, env, episodes: int) -> tuple[float, float]:
+    """Success rate and mean dense return of the deterministic policy over ``episodes`` episodes of ``env``.
+
+    Pass one evaluation env for the whole run, seeded ``seed + 1_000_003`` as corerl's trainer seeds its own, so
+    that both learners are evaluated on the same stream of episodes.
+    """
+    wins, returns = 0, []
     for _ in range(episodes):
         obs, _ = env.reset()
-        done = False
+        done, total = False, 0.0
         while not done:
             action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
             done = terminated or truncated
         wins += env.last_success
-    return wins / episodes
+        returns.append(total)
+    return wins / episodes, sum(returns) / episodes
 
 
 def learn(task_name: str, steps: int, seed: int, eval_every: int, episodes: int, out: Path, threads: int = 1):
-    """Train SB3 SAC, evaluating every ``eval_every`` steps; writes ``out`` (JSON lines)."""
+    """Train SB3 SAC, evaluating every ``eval_every`` steps; appends one JSON line per evaluation to ``out``."""
     import torch
 
     torch.set_num_threads(threads)
     model = sb3_sac(gym_env(task_name, seed), seed, steps)
+    eval_env = gym_env(task_name, seed + 1_000_003)
     out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     for done in range(eval_every, steps + 1, eval_every):
         model.learn(eval_every, reset_num_timesteps=False)
-        success = evaluate(model, task_name, seed, episodes)
+        success, mean_return = evaluate(model, eval_env, episodes)
+        row = {"step": done, "eval_success": success, "eval_return": mean_return, "wall_s": time.perf_counter() - start}
         with out.open("a") as f:
-            f.write(json.dumps({"step": done, "eval_success": success, "wall_s": time.perf_counter() - start}) + "\n")
+            f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":  # python -m corerl.baselines_sb3 TASK STEPS SEED EVAL_EVERY EPISODES OUT [THREADS]
+    import sys
+
+    task, n, s, every, episodes, path, *rest = sys.argv[1:]
+    learn(task, int(n), int(s), int(every), int(episodes), Path(path), int(rest[0]) if rest else 1)

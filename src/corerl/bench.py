@@ -304,3 +304,88 @@ def bench_overhead(task: str = "metaworld/drawer-open", steps: int = 6000, threa
         "ratio": round(core_wall / dense_wall, 2),
         "note": "paper schedule (N=4000, M=25000) over the first steps; F_c search excluded",
     }
+
+
+def bench_learning(
+    task: str = "metaworld/drawer-open",
+    steps: int = 200_000,
+    seed: int = 0,
+    eval_every: int = 10_000,
+    episodes: int = 10,
+    out: str = "runs/bench-learning",
+) -> dict:
+    """Did speed cost learning? ``env-dense`` SAC learning curves of corerl and Stable-Baselines3, side by side.
+
+    Same task, seed, steps, paper settings and evaluation (``episodes`` deterministic episodes every ``eval_every``
+    steps on an env seeded ``seed + 1_000_003``). The two learners run at once in two processes with one torch
+    thread each, so each has a core. Writes ``out/corerl/`` (a run folder), ``out/sb3.jsonl``,
+    ``out/learning.png`` and ``out/learning.json``.
+    """
+    from pathlib import Path
+
+    from corerl.errors import ConfigError
+    from corerl.train import steps_to_reach
+
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise ConfigError("bench learning needs Stable-Baselines3: pip install -e '.[bench]'") from None
+    root = Path(out)
+    if (root / "corerl").exists():
+        raise ConfigError(f"{root} already holds a learning benchmark; pass another --out")
+    root.mkdir(parents=True, exist_ok=True)
+    sb3_log = root / "sb3.jsonl"
+    sb3_log.unlink(missing_ok=True)
+    ours = [sys.executable, "-m", "corerl", "train", "--task", task, "--method", "env-dense", "--preset", "metaworld"]
+    ours += ["--steps", str(steps), "--seed", str(seed), "--eval-every", str(eval_every)]
+    ours += ["--eval-episodes", str(episodes), "--torch-threads", "1", "--no-video", "--no-progress-bar"]
+    ours += ["--out", str(root / "corerl")]
+    theirs = [sys.executable, "-m", "corerl.baselines_sb3", task, str(steps), str(seed), str(eval_every)]
+    theirs += [str(episodes), str(sb3_log), "1"]
+    start = time.perf_counter()
+    procs = [subprocess.Popen(cmd, stdout=subprocess.DEVNULL) for cmd in (ours, theirs)]
+    codes = [p.wait() for p in procs]
+    wall = time.perf_counter() - start
+    if any(codes):
+        raise RuntimeError(f"bench learning: a learner failed (exit codes corerl {codes[0]}, sb3 {codes[1]})")
+    summary = json.loads((root / "corerl" / "summary.json").read_text())
+    curves = {
+        "corerl": [(c["step"], c["success"], c["return"]) for c in summary["eval_curve"]],
+        "sb3": [
+            (r["step"], r["eval_success"], r["eval_return"]) for r in map(json.loads, sb3_log.read_text().splitlines())
+        ],
+    }
+    result: dict = {"task": task, "steps": steps, "seed": seed, "eval_episodes": episodes, "wall_s": round(wall, 1)}
+    for name, curve in curves.items():
+        result[name] = {
+            "best_success": max(s for _, s, _ in curve),
+            "final_success": curve[-1][1],
+            "steps_to_80pct_success": steps_to_reach(curve, 0.8),
+            "final_return": round(curve[-1][2], 1),
+            "curve": [{"step": t, "success": s, "return": round(r, 1)} for t, s, r in curve],
+        }
+    result["plot"] = str(_plot_learning(curves, task, seed, root / "learning.png"))
+    (root / "learning.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def _plot_learning(curves: dict, task: str, seed: int, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, curve in curves.items():
+        steps = [t / 1000 for t, _, _ in curve]
+        left.plot(steps, [100 * s for _, s, _ in curve], marker="o", ms=3, label=name)
+        right.plot(steps, [r for _, _, r in curve], marker="o", ms=3, label=name)
+    left.set(xlabel="env steps (k)", ylabel="eval success (%)", ylim=(-3, 103), title=f"{task}, seed {seed}")
+    right.set(xlabel="env steps (k)", ylabel="eval return (dense env reward)", title="env-dense SAC, paper settings")
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -138,16 +138,21 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
     bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
     bench.add_argument(
-        "what", choices=["sac", "overhead", "relabel", "render", "reward-model", "memory"], help="which benchmark"
+        "what",
+        choices=["sac", "overhead", "relabel", "render", "reward-model", "memory", "learning"],
+        help="which benchmark",
     )
     bench.add_argument(
         "--steps",
         type=int,
         default=None,
-        help="env steps (sac 3000, overhead 6000), transitions (relabel 500k) or run length (memory)",
+        help="env steps (sac 3000, overhead 6000, learning 200k), transitions (relabel 500k) or run length (memory)",
     )
-    bench.add_argument("--task", default=None, help="task (sac, render: sweep-into; overhead: drawer-open)")
-    bench.add_argument("--threads", type=int, default=2, help="torch threads (reward-model)")
+    bench.add_argument("--task", default=None, help="task (sac, render: sweep-into; overhead, learning: drawer-open)")
+    bench.add_argument("--threads", type=int, default=2, help="torch threads (sac, overhead, reward-model)")
+    bench.add_argument("--seed", type=int, default=0, help="seed of both learners (learning)")
+    bench.add_argument("--eval-every", type=int, default=10_000, help="steps between evaluations (learning)")
+    bench.add_argument("--out", default="runs/bench-learning", help="folder of the runs and the plot (learning)")
     report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
     report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
     report.add_argument("--plot", type=Path, default=None, help="PNG path (default: report.png beside the first)")
@@ -220,6 +225,9 @@ def _cmd_bench(args: argparse.Namespace) -> None:
         "render": lambda: bench.bench_render(**({"task_name": args.task} if args.task else {})),
         "reward-model": lambda: bench.bench_reward_model(threads=args.threads),
         "memory": lambda: bench.bench_memory(args.steps or 500_000),
+        "learning": lambda: bench.bench_learning(
+            **task, **steps, seed=args.seed, eval_every=args.eval_every, out=args.out
+        ),
     }[args.what]()
     import os
 
