@@ -24,7 +24,7 @@ def sb3_sac(env, seed: int, steps: int, random_steps: int = 1000):
 def evaluate(model, env, episodes: int) -> tuple[float, float]:
     """Success rate and mean dense return of the deterministic policy over ``episodes`` episodes of ``env``.
 
-    Pass one evaluation env for the whole run, seeded ``seed + 1_000_003`` as corerl's trainer seeds its own, so
+    Pass one evaluation env for the whole run, seeded ``seed + EVAL_SEED_OFFSET`` as corerl's trainer seeds its own, so
     that both learners are evaluated on the same stream of episodes.
     """
     wins, returns = 0, []
@@ -47,7 +47,9 @@ def learn(task_name: str, steps: int, seed: int, eval_every: int, episodes: int,
 
     torch.set_num_threads(threads)
     model = sb3_sac(gym_env(task_name, seed), seed, steps)
-    eval_env = gym_env(task_name, seed + 1_000_003)
+    from corerl.train import EVAL_SEED_OFFSET
+
+    eval_env = gym_env(task_name, seed + EVAL_SEED_OFFSET)
     out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     for done in range(eval_every, steps + 1, eval_every):

@@ -317,7 +317,7 @@ def bench_learning(
     """Did speed cost learning? ``env-dense`` SAC learning curves of corerl and Stable-Baselines3, side by side.
 
     Same task, seed, steps, paper settings and evaluation (``episodes`` deterministic episodes every ``eval_every``
-    steps on an env seeded ``seed + 1_000_003``). The two learners run at once in two processes with one torch
+    steps on the trainer's evaluation env stream). The two learners run at once in two processes with one torch
     thread each, so each has a core. Writes ``out/corerl/`` (a run folder), ``out/sb3.jsonl``,
     ``out/learning.png`` and ``out/learning.json``.
     """

@@ -21,7 +21,7 @@ from corerl.runlog import ProgressBar, RunLog
 from corerl.tasks import make_task, task_spec
 
 CHECKPOINT = "checkpoints/latest.pt"
-_EVAL_SEED_OFFSET = 1_000_003
+EVAL_SEED_OFFSET = 1_000_003  # evaluation envs are seeded seed + this (SB3 reference learner too)
 
 
 class Trainer:
@@ -44,7 +44,7 @@ class Trainer:
         self.rng = np.random.default_rng(config.seed)
         self.generator = torch.Generator(device=self.device).manual_seed(config.seed)
         self.task = make_task(config.task, config.seed)
-        self.eval_task = make_task(config.task, config.seed + _EVAL_SEED_OFFSET)
+        self.eval_task = make_task(config.task, config.seed + EVAL_SEED_OFFSET)
         self.sac = SAC(self.spec.observation_dim, self.spec.action_dim, config.sac, self.device, self.generator)
         reward_names = tuple(dict.fromkeys((*self.spec.env_reward_names, *self.method.reward_weights)))
         needs_frames = self.method.needs_frames
@@ -90,7 +90,7 @@ class Trainer:
     def render_task(self):
         """A task instance used only to re-render saved states at full size (VLM queries)."""
         if self._render_task is None:
-            self._render_task = make_task(self.config.task, self.config.seed + 2 * _EVAL_SEED_OFFSET)
+            self._render_task = make_task(self.config.task, self.config.seed + 2 * EVAL_SEED_OFFSET)
         return self._render_task
 
     def relabel(self, name: str) -> None:
