@@ -15,7 +15,7 @@ class FakeOpenAI:
     Each request pops the next scripted action (then falls back to ``responder(body) -> text``; a list of texts
     gives one per choice when ``n > 1``):
     ``("reply", text)``, ``("status", code, headers, body)``, ``("slow", seconds, text)``, ``("drop",)``,
-    ``("malformed",)``.
+    ``("malformed",)`` (a body that is not JSON), ``("json", body)`` (any JSON body with status 200).
     """
 
     def __init__(self, responder=None) -> None:
@@ -67,6 +67,8 @@ class FakeOpenAI:
                     self.connection.shutdown(2)
                 elif kind == "malformed":
                     self._send(200, b'{"choices": [ this is not json')
+                elif kind == "json":
+                    self._send(200, json.dumps(action[1]).encode())
                 else:
                     if kind == "slow":
                         time.sleep(action[1])

@@ -105,8 +105,17 @@ def test_frames_hide_the_picker_and_rerender_exactly(name):
     task.step(task.expert_action(obs))
     frame = task.render(64)
     assert frame.shape == (64, 64, 3) and frame.std() > 0
-    assert not np.array_equal(frame, task.render(64, hide_robot=False)) or name == "deformable/pass-water"
     sim, episode = task.sim_state(), task.episode_state()
+    visible = task.render(64, hide_robot=False)
+    if name == "deformable/pass-water":
+        assert np.array_equal(frame, visible)  # no picker in this scene: hiding changes nothing
+    else:
+        # hidden = the same scene rendered with the pickers (mocap bodies) carried far out of view
+        nq, nv, nm = task.model.nq, task.model.nv, task.model.nmocap
+        away = sim.copy()
+        away[nq + nv : nq + nv + 3 * nm] = np.tile([50.0, 50.0, -50.0], nm)
+        assert np.array_equal(task.render_state(away, episode, 64, hide_robot=False), frame)
+        assert np.any(frame != visible)  # and they are in view when shown
     task.step(task.expert_action(obs))
     assert np.array_equal(task.render_state(sim, episode, 64), frame)
     start, goal = goal_images(name, 64)
@@ -122,7 +131,29 @@ def test_env_dense_trains_on_the_rope(tmp_path):
     )  # fmt: skip
     summary = json.loads((run / "summary.json").read_text())
     assert code == 0 and summary["steps"] == 600 and summary["metric"] == "return"
-    assert np.isfinite(summary["final_eval_return"]) and summary["final_eval_return"] > 0
+    # replay the final evaluation from the checkpoint written right after it: the same policy on a fresh eval env,
+    # each step's reward recomputed from the rope's end-to-end distance (capped at 1.1 rope lengths)
+    import torch
+
+    from corerl.config import SACConfig
+    from corerl.rl.sac import SAC
+    from corerl.train import CHECKPOINT, EVAL_SEED_OFFSET
+
+    state = torch.load(run / CHECKPOINT, map_location="cpu", weights_only=False)
+    config = state["config"]
+    spec = task_spec("deformable/straighten-rope")
+    sac = SAC(spec.observation_dim, spec.action_dim, SACConfig(**config["sac"]), torch.device("cpu"),
+              torch.Generator().manual_seed(0))  # fmt: skip
+    sac.load_state_dict(state["sac"])
+    task = make_task("deformable/straighten-rope", config["seed"] + EVAL_SEED_OFFSET)
+    obs, done, total, rewards = task.reset(), False, 0.0, []
+    while not done:
+        result = task.step(sac.act(torch.as_tensor(obs), deterministic=True).numpy())
+        assert result.rewards["env_dense"] == pytest.approx(min(task.end_to_end(), 1.1 * ROPE_LENGTH), abs=1e-9)
+        obs, done, total = result.observation, result.truncated, total + result.rewards["env_dense"]
+        rewards.append(result.rewards["env_dense"])
+    assert len(rewards) == spec.episode_length
+    assert summary["final_eval_return"] == pytest.approx(total, rel=1e-6)
 
 
 def test_descriptions_are_the_papers():

@@ -208,3 +208,122 @@ def test_retry_after_parsing():
     assert retry_after_s(R({"retry-after": "3"})) == 3.0
     assert retry_after_s(R({}, '{"retryDelay": "7s"}')) == 7.0
     assert retry_after_s(R({})) is None
+
+
+# -- what stops at once, and what a caller's fallback may still cost ------------------------------------------------
+def ask_k(k, text="write code"):
+    return Request([{"role": "user", "content": text}], n=k)
+
+
+@pytest.mark.parametrize("code", [401, 403, 404])
+def test_fatal_errors_stop_the_client_before_a_fallback_sends_more(server, tmp_path, code):
+    client = make_client(server, tmp_path, cache="off")
+    server.script.append(("status", code, {}, None))
+    with pytest.raises(ProviderError, match=f"HTTP {code}") as err:
+        client.complete(ask_k(4))
+    assert server.url in str(err.value)
+    # what LLMProposer does after an n=k request fails: k single requests; none may be sent
+    results = client.complete_many([ask(f"single {i}") for i in range(4)])
+    assert all(isinstance(r, ProviderError) and "not sent" in str(r) and f"HTTP {code}" in str(r) for r in results)
+    assert len(server.requests) == 1 and client.usage.retries == 0
+
+
+def test_a_proposer_on_a_bad_key_sends_one_request(server, tmp_path):
+    from corerl.rewards.proposers import LLMProposer
+    from corerl.tasks import task_spec
+
+    client = make_client(server, tmp_path, cache="off")
+    server.script.append(("status", 401, {}, {"error": {"message": "Incorrect API key provided"}}))
+    with pytest.raises(ProviderError, match="HTTP 401"):
+        LLMProposer(client).propose(task_spec("metaworld/hammer"), None, None, 4)
+    assert len(server.requests) == 1
+
+
+def test_an_outage_is_one_error_naming_the_url_not_k_more_requests(server, tmp_path):
+    from corerl.rewards.proposers import LLMProposer
+    from corerl.tasks import task_spec
+
+    client = make_client(server, tmp_path, cache="off", max_retries=2)
+    server.script.extend([("status", 503, {}, None)] * 20)
+    with pytest.raises(ProviderError, match="gave up after 3 attempts; last: HTTP 503") as err:
+        LLMProposer(client).propose(task_spec("metaworld/hammer"), None, None, 4)
+    assert server.url in str(err.value)
+    assert len(server.requests) == 3  # the n=4 request and its 2 retries; no single-request fallback
+
+
+def test_connection_refused_is_one_error_naming_the_url(tmp_path):
+    from corerl.rewards.proposers import LLMProposer
+    from corerl.tasks import task_spec
+
+    closed = FakeOpenAI()
+    closed.close()  # nothing listens on its port any more: connection refused
+    client = make_client(closed, tmp_path, cache="off", max_retries=2)
+    start = time.monotonic()
+    with pytest.raises(ProviderError, match="connection error") as err:
+        LLMProposer(client).propose(task_spec("metaworld/hammer"), None, None, 4)
+    assert closed.url in str(err.value)
+    assert client.usage.retries == 2  # the fallback's 4 requests were refused before any attempt
+    assert time.monotonic() - start < 5
+
+
+def test_after_an_outage_requests_are_sent_again_once_the_backoff_has_passed(server, tmp_path):
+    client = make_client(server, tmp_path, cache="off", max_retries=1, max_backoff_s=0.3)
+    server.script.extend([("status", 500, {}, None)] * 2)
+    with pytest.raises(ProviderError, match="gave up"):
+        client.complete(ask("a"))
+    with pytest.raises(ProviderError, match="not sent"):
+        client.complete(ask("b"))
+    assert len(server.requests) == 2
+    time.sleep(0.35)
+    assert client.complete(ask("c")).texts == ["ok"]
+    assert len(server.requests) == 3
+
+
+def test_a_server_rejecting_n_above_1_still_gets_single_requests(server, tmp_path):
+    # a 400 is about one request (here its n); unlike 401/403/404 it does not stop the client
+    from corerl.rewards.proposers import LLMProposer
+    from corerl.tasks import task_spec
+
+    client = make_client(server, tmp_path, cache="off")
+    server.script.append(("status", 400, {}, {"error": {"message": "n > 1 is not supported"}}))
+    answers = LLMProposer(client).propose(task_spec("metaworld/hammer"), None, None, 3)
+    assert len(answers) == 3 and [r["n"] for r in server.requests] == [3, 1, 1, 1]
+
+
+def test_a_bad_request_does_not_stop_other_requests(server, tmp_path):
+    client = make_client(server, tmp_path, cache="off")
+    server.script.append(("status", 400, {}, None))
+    with pytest.raises(ProviderError, match="HTTP 400"):
+        client.complete(ask("too long"))
+    assert client.complete(ask("fine")).texts == ["ok"]
+    assert len(server.requests) == 2
+
+
+@pytest.mark.parametrize("target", ["completion_of", "Completion"])
+def test_a_bug_of_ours_is_raised_at_once_not_retried_as_a_malformed_answer(server, tmp_path, monkeypatch, target):
+    from corerl.feedback import client as client_module
+
+    def broken(*args, **kwargs):
+        raise TypeError("bug injected into the response parser")
+
+    monkeypatch.setattr(client_module, target, broken)
+    client = make_client(server, tmp_path, cache="off")
+    with pytest.raises(TypeError, match="bug injected"):
+        client.complete(ask())
+    assert len(server.requests) == 1 and client.usage.retries == 0
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"choices": []},
+        {"choices": [{"index": 0, "message": {"role": "assistant", "content": None}, "finish_reason": "stop"}]},
+        {"id": "x", "object": "chat.completion"},
+    ],
+    ids=["no-choices", "null-content", "no-choices-field"],
+)
+def test_an_unreadable_answer_is_retried(server, tmp_path, body):
+    client = make_client(server, tmp_path, cache="off")
+    server.script.extend([("json", body), ("reply", "fine")])
+    assert client.complete(ask()).texts == ["fine"]
+    assert client.usage.retries == 1 and len(server.requests) == 2

@@ -1,3 +1,5 @@
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -74,13 +76,67 @@ def _batch(sac, n=16):
     return buf.sample(n, torch.ones(1))
 
 
-def test_actor_loss_does_not_train_the_critics():
-    sac = _sac()
-    batch = _batch(sac)
-    action, log_prob = sac.actor.sample(batch.obs, torch.randn(16, 2))
-    (-sac.critic(batch.obs, action, detach=True).min(0).values.mean()).backward()
-    assert all(p.grad is None for p in sac.critic.parameters())
-    assert any(p.grad is not None for p in sac.actor.parameters())
+def _batch_with_terminals(n=16, every=3):
+    """A sampled batch in which the transitions stored with ``i % every == 0`` ended their episode (terminated)."""
+    buf = ReplayBuffer(64, 6, 2, ("env_dense",), CPU, torch.Generator().manual_seed(1))
+    rng = np.random.default_rng(0)
+    terminated = np.arange(64) % every == 0
+    for i in range(64):
+        reward = {"env_dense": float(rng.normal())}
+        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 2), rng.normal(size=6), bool(terminated[i]), reward, 0)
+    batch = buf.sample(n, torch.ones(1))
+    return batch, torch.as_tensor(terminated)[batch.index]
+
+
+def _update_noise(sac, batch):
+    """The two noise draws SAC.update makes (next actions, then current actions), from a copy of its generator."""
+    generator = torch.Generator().manual_seed(0)
+    generator.set_state(sac.generator.get_state())
+    return [torch.randn(batch.action.shape, generator=generator) for _ in range(2)]
+
+
+def _expected_losses(sac, batch, gamma, use_not_done=True):
+    """The SAC losses written out from copies of the networks, before SAC.update touches them.
+
+    Returns ``(critic_loss, actor_loss, critic_grads, actor_grads)``.
+    """
+    actor, critic, target = (copy.deepcopy(m) for m in (sac.actor, sac.critic, sac.critic_target))
+    alpha = float(sac.log_alpha.exp())
+    next_noise, noise = _update_noise(sac, batch)
+    with torch.no_grad():
+        next_action, next_log_prob = actor.sample(batch.next_obs, next_noise)
+        q1_next, q2_next = target(batch.next_obs, next_action)
+        not_done = batch.not_done if use_not_done else torch.ones_like(batch.not_done)
+        y = batch.reward + gamma * not_done * (torch.minimum(q1_next, q2_next) - alpha * next_log_prob)
+    q1, q2 = critic(batch.obs, batch.action)
+    critic_loss = ((q1 - y) ** 2).mean() + ((q2 - y) ** 2).mean()
+    critic_grads = torch.autograd.grad(critic_loss, list(critic.parameters()))
+    action, log_prob = actor.sample(batch.obs, noise)
+    q1_pi, q2_pi = critic(batch.obs, action)
+    actor_loss = (alpha * log_prob - torch.minimum(q1_pi, q2_pi)).mean()
+    actor_grads = torch.autograd.grad(actor_loss, list(actor.parameters()))
+    return float(critic_loss), float(actor_loss), critic_grads, actor_grads
+
+
+def _first_adam_step(grad, lr):
+    return -lr * grad / (grad.abs() + 1e-8)  # Adam's bias-corrected first step
+
+
+def test_update_trains_the_actor_on_its_loss_and_the_critics_on_theirs_only():
+    sac = _sac(precision="float32")
+    batch, _ = _batch_with_terminals()
+    critic_loss, actor_loss, critic_grads, actor_grads = _expected_losses(sac, batch, sac.config.gamma)
+    actor0 = [p.detach().clone() for p in sac.actor.parameters()]
+    critic0 = [p.detach().clone() for p in sac.critic.parameters()]
+    out = sac.update(batch)
+    assert float(out["actor_loss"]) == pytest.approx(actor_loss, rel=1e-5, abs=1e-6)
+    assert float(out["critic_loss"]) == pytest.approx(critic_loss, rel=1e-5, abs=1e-6)
+    lr = sac.config.lr
+    for before, after, grad in zip(actor0, sac.actor.parameters(), actor_grads, strict=True):
+        torch.testing.assert_close(after.detach() - before, _first_adam_step(grad, lr), atol=lr * 1e-3, rtol=0)
+    # the critics moved by their own loss's gradient alone: the actor loss (through the critics) did not train them
+    for before, after, grad in zip(critic0, sac.critic.parameters(), critic_grads, strict=True):
+        torch.testing.assert_close(after.detach() - before, _first_adam_step(grad, lr), atol=lr * 1e-3, rtol=0)
 
 
 def test_update_returns_tensors_and_moves_targets_every_second_step():
@@ -96,10 +152,18 @@ def test_update_returns_tensors_and_moves_targets_every_second_step():
     assert sac.target_entropy == -2.0
 
 
-def test_time_limit_is_not_termination_in_the_target():
-    sac = _sac(gamma=0.5)
-    batch = _batch(sac)
-    assert torch.all(batch.not_done == 1.0)  # truncated transitions are stored with not_done = 1
+def test_critic_target_discounts_by_gamma_and_stops_at_termination():
+    sac = _sac(gamma=0.5, precision="float32")
+    batch, terminated = _batch_with_terminals()
+    assert 0 < int(terminated.sum()) < len(terminated)  # both kinds in the batch
+    torch.testing.assert_close(batch.not_done, (~terminated).float())  # only termination zeroes not_done
+    expected, _, _, _ = _expected_losses(sac, batch, gamma=0.5)
+    wrong_gamma, _, _, _ = _expected_losses(sac, batch, gamma=0.99)
+    no_termination, _, _, _ = _expected_losses(sac, batch, gamma=0.5, use_not_done=False)
+    reported = float(sac.update(batch)["critic_loss"])
+    assert reported == pytest.approx(expected, rel=1e-5, abs=1e-6)
+    # the check can tell: the default gamma, or bootstrapping past a termination, give other losses
+    assert abs(wrong_gamma - expected) > 1e-3 and abs(no_termination - expected) > 1e-3
 
 
 def test_tanh_gaussian_log_prob_matches_torch_distributions():

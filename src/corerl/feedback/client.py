@@ -4,6 +4,13 @@ Requests go through the ``openai`` SDK (its own retries off; ours honour ``Retry
 ``retryDelay``). A request is sent only after its worst-case cost (input estimate + ``max_tokens`` output) has
 been reserved against the budget, so concurrent requests never cross the cap. API keys are read from the
 environment at construction and kept only inside the SDK client.
+
+What is retried: 408/409/429/5xx, timeouts, connection errors and answers that cannot be read (a body that is not
+JSON, no text choices). Never: other 4xx, and errors of our own code (a ``TypeError`` in corerl is a bug, raised at
+once). Two failures stop later requests before they are sent, so a caller's fallback to more requests (e.g. ``k``
+single requests after an ``n=k`` request failed) costs nothing: an authentication, permission or model-not-found
+error (401/403/404) stops every later request of the client, and an outage (retries spent on 5xx, 429, timeouts or
+connection errors) stops them for ``max_backoff_s`` seconds.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl.config import ProviderConfig
-from corerl.errors import BudgetExceeded, CacheMiss, ConfigError, ProviderError
+from corerl.errors import BudgetExceeded, CacheMiss, ConfigError, ParseError, ProviderError
 from corerl.feedback.cache import QueryCache, request_key
 
 
@@ -227,6 +234,29 @@ class Completion:
     key: str = ""
 
 
+def completion_of(response) -> Completion:
+    """Answer texts and token counts of a chat-completion response.
+
+    Raises:
+        ParseError: The response holds no text choices or unreadable token counts (a malformed answer: retried).
+    """
+    choices = getattr(response, "choices", None)
+    if not isinstance(choices, list) or not choices:
+        raise ParseError("response has no choices")
+    texts = [getattr(getattr(choice, "message", None), "content", None) for choice in choices]
+    if any(not isinstance(t, str) for t in texts):
+        raise ParseError("response has a choice without text")
+    usage = getattr(response, "usage", None)
+    try:
+        tokens = [int(getattr(usage, name, 0) or 0) for name in ("prompt_tokens", "completion_tokens")]
+    except (TypeError, ValueError) as err:
+        raise ParseError(f"unreadable token usage ({err})") from None
+    return Completion(texts, *tokens)
+
+
+_FATAL = {401: "authentication failed", 403: "permission denied", 404: "model or endpoint not found"}
+
+
 @dataclass
 class Request:
     """A chat request: ``messages`` plus optional ``n`` choices and extra parameters."""
@@ -263,6 +293,10 @@ class ChatClient:
         self.usage = Usage()
         self.audit_path = audit_path
         self._audit_lock = threading.Lock()
+        self.url = _display_url(self.resolved.base_url or "https://api.openai.com/v1")
+        self._stopped: str | None = None  # why no request is sent any more (401/403/404)
+        self._down: tuple[float, str] | None = None  # (monotonic time until which nothing is sent, why)
+        self._stop_lock = threading.Lock()
 
     def __repr__(self) -> str:  # never show the key
         return f"ChatClient(provider={self.resolved.provider!r}, model={self.resolved.model!r})"
@@ -271,6 +305,23 @@ class ChatClient:
     def model(self) -> str:
         """The model id requests go to."""
         return self.resolved.model
+
+    def _refusal(self) -> str | None:
+        """Why a request must not be sent now (an earlier fatal error or a recent outage), or None."""
+        with self._stop_lock:
+            if self._stopped is not None:
+                return self._stopped
+            if self._down is not None:
+                until, why = self._down
+                if time.monotonic() < until:
+                    return f"{why}; no request is sent for {until - time.monotonic():.0f} s more"
+                self._down = None
+        return None
+
+    def _check_sendable(self) -> None:
+        why = self._refusal()
+        if why is not None:
+            raise ProviderError(f"{self.model} at {self.url}: not sent, {why}")
 
     def _price(self, prompt_tokens: int, completion_tokens: int) -> float:
         r = self.resolved
@@ -325,6 +376,7 @@ class ChatClient:
             return Completion(cached["texts"], cached["prompt_tokens"], cached["completion_tokens"], True, 0.0, key)
         if self.cache.mode == "replay":
             raise CacheMiss(f"replay mode: no cached answer for request {key[:12]} (model {self.model})")
+        self._check_sendable()
         worst = self._price(_input_estimate(request.messages, cfg.image_tokens), cfg.max_tokens * request.n)
         self.budget.reserve(worst)
         actual = 0.0
@@ -353,38 +405,47 @@ class ChatClient:
 
         cfg = self.config
         last = "no attempt"
+        outage = False  # the last failure was the endpoint's (status, timeout, connection), not the answer's
         for attempt in range(cfg.max_retries + 1):
+            if attempt:
+                self._check_sendable()  # another request may have found the endpoint down meanwhile
             await self.limiter.wait()
             delay = None
             try:
                 response = await client.chat.completions.create(model=self.model, messages=request.messages, **params)
-                texts = [choice.message.content for choice in response.choices]
-                if not texts or any(not isinstance(t, str) for t in texts):
-                    raise ValueError("response has no text choices")
-                usage = response.usage
-                return Completion(
-                    texts,
-                    int(getattr(usage, "prompt_tokens", 0) or 0),
-                    int(getattr(usage, "completion_tokens", 0) or 0),
-                )
+                return completion_of(response)
             except openai.APIStatusError as err:
                 status = err.status_code
+                if status in _FATAL:
+                    why = f"HTTP {status} {_FATAL[status]}: {_short(err.message)}"
+                    with self._stop_lock:
+                        self._stopped = f"an earlier request failed with {why}"
+                    raise ProviderError(
+                        f"{self.model} at {self.url}: {why} (not retried; the client sends no more requests)"
+                    ) from None
                 if status not in (408, 409, 429) and status < 500:
-                    raise ProviderError(f"{self.model}: HTTP {status} (not retried): {_short(err.message)}") from None
-                last = f"HTTP {status}"
+                    raise ProviderError(
+                        f"{self.model} at {self.url}: HTTP {status} (not retried): {_short(err.message)}"
+                    ) from None
+                last, outage = f"HTTP {status}", True
                 delay = retry_after_s(err.response)
             except openai.APITimeoutError:
-                last = f"timeout after {cfg.timeout_s:g} s"
+                last, outage = f"timeout after {cfg.timeout_s:g} s", True
             except openai.APIConnectionError as err:
-                last = f"connection error ({_short(str(err))})"
-            except (openai.APIResponseValidationError, ValueError, AttributeError, TypeError, KeyError) as err:
-                last = f"malformed response ({_short(str(err))})"
+                last, outage = f"connection error ({_short(str(err))})", True
+            except (openai.APIResponseValidationError, json.JSONDecodeError, ParseError) as err:
+                # only the answer's own faults; a TypeError or KeyError of ours is a bug and is raised at once
+                last, outage = f"malformed response ({_short(str(err))})", False
             if attempt == cfg.max_retries:
                 break
             self.usage.retries += 1
             backoff = min(cfg.max_backoff_s, cfg.backoff_s * 2**attempt) * (1 + 0.25 * random.random())
             await asyncio.sleep(min(cfg.max_backoff_s, delay) if delay is not None else backoff)
-        raise ProviderError(f"{self.model}: gave up after {cfg.max_retries + 1} attempts; last: {last}")
+        why = f"gave up after {cfg.max_retries + 1} attempts; last: {last}"
+        if outage:
+            with self._stop_lock:
+                self._down = (time.monotonic() + cfg.max_backoff_s, f"the endpoint is down ({why})")
+        raise ProviderError(f"{self.model} at {self.url}: {why}")
 
     # -- audit ---------------------------------------------------------------------------------------------------
     def _audit(self, request: Request, answer: dict | None, error: str | None, key: str = "", cached=False) -> None:
@@ -444,6 +505,56 @@ def _redact_images(messages: list[dict]) -> list[dict]:
     return out
 
 
+def _display_url(url: str) -> str:
+    """``url`` for messages: scheme, host, port and path (no user info or query that could hold a secret)."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url)
+    host = parts.hostname or ""
+    return f"{parts.scheme}://{host}{f':{parts.port}' if parts.port else ''}{parts.path}" if parts.scheme else url
+
+
 def _short(text: str, limit: int = 200) -> str:
     text = " ".join(str(text).split())
     return text if len(text) <= limit else text[:limit] + "..."
+
+
+def check_reachable(config: ProviderConfig, section: str = "", timeout_s: float = 5.0) -> None:
+    """One cheap request, ``GET {base_url}/models``, to learn before any work whether the endpoint answers.
+
+    Any HTTP answer means reachable (a 404 too: not every server lists its models), except 401 / 403: the key was
+    refused. ``section`` is the config path of ``config`` (``teacher.provider``), named in the messages.
+
+    Raises:
+        ConfigError: The provider needs an API key and its environment variable is unset.
+        ProviderError: No answer within ``timeout_s`` (refused, unknown host, TLS, timeout) or the key was refused;
+            one line with the URL (never the key).
+    """
+    import http.client
+    import urllib.error
+    import urllib.request
+
+    resolved = resolve(config)
+    env = resolved.api_key_env
+    key = os.environ.get(env) if env else "EMPTY"
+    if not key:
+        raise ConfigError(f"provider {config.provider!r} needs an API key in the environment variable {env}")
+    url = (resolved.base_url or "https://api.openai.com/v1").rstrip("/") + "/models"
+    shown, where = _display_url(url), f" (--{section.replace('_', '-')}.base-url)" if section else ""
+    request = urllib.request.Request(url, headers={"Authorization": f"Bearer {key}"}, method="GET")
+    try:
+        with urllib.request.urlopen(request, timeout=timeout_s):
+            return
+    except urllib.error.HTTPError as err:
+        if err.code in (401, 403):
+            sent = f"the API key from {env}" if env else f"the request without a key (--{section}.api-key-env)"
+            raise ProviderError(
+                f"{resolved.provider} endpoint {shown} refused {sent} (HTTP {err.code} {_FATAL[err.code]})"
+            ) from None
+        return  # the server answered
+    except (urllib.error.URLError, http.client.HTTPException, OSError, ValueError) as err:
+        reason = _short(str(getattr(err, "reason", err)) or type(err).__name__, 100)
+        raise ProviderError(
+            f"cannot reach the {resolved.provider} endpoint {shown} ({reason}; timeout {timeout_s:g} s); "
+            f"is the server running and the URL right?{where}"
+        ) from None

@@ -1,14 +1,19 @@
 """Sandbox worker: runs one validated reward program on batches sent over stdin/stdout.
 
 Started by :mod:`corerl.rewards.program` as ``python -I <this file>`` with an empty environment. It imports numpy
-and math, then limits itself (no new files or sockets, no file writes, address-space and CPU-time caps) before it
-compiles any reward code. Reward code runs with a restricted set of builtins. Messages are a 4-byte length, a
-JSON header, then raw float64 arrays; nothing from this process is ever unpickled by the parent.
+and math, then limits itself (:func:`apply_limits`: no new descriptors, so no file can be opened, created or
+truncated and no socket made; no file growth; an address-space cap; where the kernel has Landlock, no file-system
+writes or TCP at all) before it compiles any reward code. Each call runs under a CPU budget the parent sizes to the
+batch. Reward code runs with a restricted set of builtins (no ``open``). Messages are a 4-byte length, a JSON
+header, then raw float64 arrays; nothing from this process is ever unpickled by the parent.
 """
 
+import ctypes  # imported before the limits: loading it later would need a new descriptor
 import json
 import math
+import os
 import resource
+import signal
 import struct
 import sys
 
@@ -66,13 +71,155 @@ class ColumnNumpy:
         return value
 
 
-def _limit(memory_mb: int) -> None:
+def _open_descriptors() -> list[int]:
+    try:
+        listed = [int(fd) for fd in os.listdir("/proc/self/fd")]  # its own descriptor is closed on return
+    except OSError:
+        listed = range(min(resource.getrlimit(resource.RLIMIT_NOFILE)[0], 4096))
+    out = []
+    for fd in listed:
+        try:
+            os.fstat(fd)
+        except OSError:
+            continue
+        out.append(fd)
+    return sorted(out)
+
+
+def _lock_descriptors() -> int:
+    """Fill every free slot below the highest descriptor in use, then cap RLIMIT_NOFILE at the count in use.
+
+    Every ``open``/``socket``/``pipe`` then fails with EMFILE: no file can be created, opened or truncated.
+    ``RLIMIT_FSIZE = 0`` alone still lets ``open(path, "w")`` create or truncate a file, and a cap one above the
+    descriptors in use left one free. Returns the cap.
+    """
+    in_use = _open_descriptors()
+    top = max([2, *in_use]) + 1
+    for _ in range(top - len(in_use)):  # gaps would be reused by the lowest-free rule: fill them, read-only
+        os.open(os.devnull, os.O_RDONLY)
+    resource.setrlimit(resource.RLIMIT_NOFILE, (top, top))
+    return top
+
+
+# Landlock (Linux >= 5.13): an unprivileged process can give up file-system rights for good. Best effort: where
+# the kernel lacks it the descriptor lock above still stops every open.
+_LANDLOCK_CREATE_RULESET, _LANDLOCK_RESTRICT_SELF = 444, 446  # the unified syscall table (x86-64, arm64, ...)
+_FS_WRITE_RIGHTS = (1 << 0) | (1 << 1) | sum(1 << b for b in range(4, 13))  # execute, write, remove, make *
+_FS_RIGHTS_BY_ABI = {1: _FS_WRITE_RIGHTS, 2: _FS_WRITE_RIGHTS | 1 << 13, 3: _FS_WRITE_RIGHTS | 1 << 13 | 1 << 14}
+_NET_TCP = (1 << 0) | (1 << 1)  # bind, connect (ABI 4)
+
+
+def _landlock() -> bool:
+    """Forbid executing, writing, truncating, creating, removing and renaming files, and TCP. True if applied."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        abi = libc.syscall(_LANDLOCK_CREATE_RULESET, None, ctypes.c_size_t(0), ctypes.c_uint32(1))
+        if abi < 1:
+            return False
+        attr = (ctypes.c_uint64 * 2)(_FS_RIGHTS_BY_ABI[min(abi, 3)], _NET_TCP if abi >= 4 else 0)
+        size = 16 if abi >= 4 else 8
+        ruleset = libc.syscall(_LANDLOCK_CREATE_RULESET, ctypes.byref(attr), ctypes.c_size_t(size), 0)
+        if ruleset < 0:
+            return False
+        try:
+            if libc.prctl(38, 1, 0, 0, 0) != 0:  # PR_SET_NO_NEW_PRIVS, required to restrict oneself
+                return False
+            return libc.syscall(_LANDLOCK_RESTRICT_SELF, ruleset, 0) == 0
+        finally:
+            os.close(ruleset)
+    except (OSError, AttributeError):
+        return False
+
+
+def _warm_up() -> None:
+    """Run the numpy paths that import modules on first use (``ndarray.max`` imports ``numpy._core._methods``):
+    reward code can import nothing, and past the limits no module file can even be opened."""
+    a = np.linspace(0.5, 1.5, 6).reshape(2, 3)
+    for method in ("max", "min", "sum", "mean", "std", "var", "prod", "any", "all", "argmax", "argmin"):
+        getattr(a, method)()
+        getattr(a, method)(axis=0)
+    a.round(), a.clip(0, 1), a.dot(a.T), abs(a), a.astype(np.float32), a.tolist(), float(a[0, 0]), a @ a.T
+    for name in ("amax", "amin", "mean", "std", "var", "sum", "prod", "round", "nan_to_num", "median"):
+        getattr(np, name, np.mean)(a)
+    np.linalg.norm(a, axis=0), np.linalg.norm(a), np.cross(a[0], a[1]), np.concatenate([a, a]), np.stack([a, a])
+    np.arctan2(a, a), np.hypot(a, a), np.where(a > 1, a, 0), np.isfinite(a).all(), np.allclose(a, a), str(a)
+
+
+def apply_limits(memory_mb: int) -> dict:
+    """Limit this process before it runs untrusted code (also used by the tests on a process of their own).
+
+    Returns what was applied: ``{"nofile": cap, "landlock": bool}``.
+    """
     resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
-    resource.setrlimit(resource.RLIMIT_NOFILE, (4, 4))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     if memory_mb > 0:
         limit = memory_mb * 2**20
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    landlock = _landlock()
+    return {"nofile": _lock_descriptors(), "landlock": landlock}  # the lock last: Landlock needs a descriptor
+
+
+class CpuBudgetExceeded(BaseException):
+    """Raised in the reward code when a call's CPU budget is spent (a BaseException: no handler of the worker's
+    ``except Exception`` mistakes it for a failing program, and reward code cannot catch anything)."""
+
+
+_TIMER = {"armed": False}
+
+
+def _on_cpu_budget(signum, frame):
+    if _TIMER["armed"]:  # a signal handled after the call was disarmed is ignored
+        raise CpuBudgetExceeded
+
+
+def _synthetic_rows(obs, act, target, rows: int = 8):
+    """``rows`` copies of the given rows, perturbed by a fixed pattern: a multi-row batch of the right shapes and
+    scales.
+
+    The vectorised mode is probed on these too, so a program whose ``if`` on an array only works on one row, or
+    that reduces over the whole batch (``observation.max()``), is caught even when the first call has one row or
+    identical rows.
+    """
+    pick = np.arange(rows) % len(obs)
+
+    def perturb(x):  # a fixed pseudo-random pattern in [-1, 1] (numpy.random would need a file opened: no import)
+        x = x[pick]
+        noise = np.sin(np.arange(1, x.size + 1, dtype=np.float64).reshape(x.shape) * 12.9898 + 78.233)
+        return x * (1 + 0.05 * noise) + 0.02 * np.roll(noise, 1)
+
+    return perturb(obs), perturb(act), perturb(target)
+
+
+def _same(vec, ref) -> bool:
+    return list(vec[1]) == list(ref[1]) and all(
+        np.allclose(x, y, rtol=1e-9, atol=1e-12, equal_nan=True)
+        for x, y in zip([vec[0], *vec[1].values()], [ref[0], *ref[1].values()], strict=True)
+    )
+
+
+def _choose_mode(fn_loop, fn_vec, obs, act, target) -> str:
+    """``vector`` if the column-batched function matches the per-transition loop on a probe, else ``loop``.
+
+    The probe is the first (up to 64) rows plus 8 perturbed copies of them. The loop must succeed on the real rows
+    (its error is the call's); on the perturbed ones a failure only means the vectorised mode cannot be checked.
+    """
+    probe = min(len(obs), 64)
+    real = (obs[:probe], act[:probe], target[:probe])
+    ref = _loop(fn_loop, *real)
+    fake = _synthetic_rows(*real)
+    try:
+        ref_fake = _loop(fn_loop, *fake)
+    except Exception:  # noqa: BLE001  (perturbed rows outside the program's domain: cannot check, run the loop)
+        return "loop"
+    rows = [np.concatenate([r, f]) for r, f in zip(real, fake, strict=True)]
+    try:
+        vec = _as_outputs(fn_vec(*(x.T for x in rows)), len(rows[0]))
+    except Exception:  # noqa: BLE001  (code that cannot run on columns falls back to the loop)
+        return "loop"
+    if list(ref[1]) != list(ref_fake[1]):
+        return "loop"
+    both = np.concatenate([ref[0], ref_fake[0]]), {k: np.concatenate([ref[1][k], ref_fake[1][k]]) for k in ref[1]}
+    return "vector" if _same(vec, both) else "loop"
 
 
 def _read(stream):
@@ -133,11 +280,45 @@ def _check(total, components, n: int):
     return None
 
 
+def _evaluate(state: dict, fn_loop, fn_vec, obs, act, target):
+    """The call's outputs, in the mode chosen on the first call (a vectorised run that raises is redone per row)."""
+    if state["mode"] is None:
+        state["mode"] = _choose_mode(fn_loop, fn_vec, obs, act, target)
+    if state["mode"] == "vector":
+        try:
+            return _as_outputs(fn_vec(obs.T, act.T, target.T), len(obs))
+        except Exception:  # noqa: BLE001  (the probe missed a row-dependent branch: the loop is the reference)
+            state["mode"] = "loop"
+    return _loop(fn_loop, obs, act, target)
+
+
+def _set_cpu_budget(seconds: float, cpu_hard) -> None:
+    """Arm a CPU-time timer for this call (it raises :class:`CpuBudgetExceeded` in the reward code), with the soft
+    RLIMIT_CPU half a second to a second and a half behind it for code that never returns to the interpreter (a
+    long C loop): past it SIGXCPU ends the worker."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = int(math.ceil(usage.ru_utime + usage.ru_stime + seconds + 0.5))
+    if cpu_hard != resource.RLIM_INFINITY:
+        cpu = min(cpu, cpu_hard)
+    # Only the soft limit moves (past it SIGXCPU ends the worker): a hard limit, once lowered, cannot be raised
+    # again without privileges, so lowering it per call killed every worker after its first second of CPU.
+    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu_hard))
+    _TIMER["armed"] = True
+    signal.setitimer(signal.ITIMER_PROF, max(seconds, 1e-3))
+
+
+def _disarm() -> None:
+    signal.setitimer(signal.ITIMER_PROF, 0)
+    _TIMER["armed"] = False
+
+
 def main() -> None:
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     header, _ = _read(stdin)
-    _limit(int(header.get("memory_mb", 2048)))
+    _warm_up()
+    apply_limits(int(header.get("memory_mb", 2048)))
     sys.setrecursionlimit(200)
+    signal.signal(signal.SIGPROF, _on_cpu_budget)
     column_np = ColumnNumpy()
     try:
         code = compile(header["source"], "<reward program>", "exec")
@@ -150,42 +331,27 @@ def main() -> None:
     except Exception as err:  # noqa: BLE001  (any failure of hostile code is reported, not raised)
         _write(stdout, {"ok": False, "error": f"{type(err).__name__}: {err}"})
         return
-    mode = None
+    state = {"mode": None}
     _, cpu_hard = resource.getrlimit(resource.RLIMIT_CPU)
     while True:
         header, payload = _read(stdin)
         if header is None:
             return
-        used = resource.getrusage(resource.RUSAGE_SELF).ru_utime + resource.getrusage(resource.RUSAGE_SELF).ru_stime
-        cpu = int(math.ceil(used + header["cpu_s"]))
-        if cpu_hard != resource.RLIM_INFINITY:
-            cpu = min(cpu, cpu_hard)
-        # Only the soft limit moves (past it SIGXCPU ends the worker): a hard limit, once lowered, cannot be raised
-        # again without privileges, so lowering it per call killed every worker after its first second of CPU.
-        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu_hard))
         n, (d, a, t) = header["n"], header["dims"]
         flat = np.frombuffer(payload, dtype=np.float64)
         obs = flat[: n * d].reshape(n, d)
         act = flat[n * d : n * (d + a)].reshape(n, a)
         target = flat[n * (d + a) :].reshape(n, t)
+        budget = float(header["cpu_s"])
         try:
-            if mode is None:  # decide once per program: vectorised if it matches the loop on a probe
-                probe = min(n, 64)
-                ref = _loop(fn_loop, obs[:probe], act[:probe], target[:probe])
-                try:
-                    vec = _as_outputs(fn_vec(obs[:probe].T, act[:probe].T, target[:probe].T), probe)
-                    same = list(vec[1]) == list(ref[1]) and all(
-                        np.allclose(x, y, rtol=1e-9, atol=1e-12, equal_nan=True)
-                        for x, y in zip([vec[0], *vec[1].values()], [ref[0], *ref[1].values()], strict=True)
-                    )
-                except Exception:  # noqa: BLE001  (code that cannot run on columns falls back to the loop)
-                    same = False
-                mode = "vector" if same else "loop"
-            if mode == "vector":
-                total, components = _as_outputs(fn_vec(obs.T, act.T, target.T), n)
-            else:
-                total, components = _loop(fn_loop, obs, act, target)
-            problem = _check(total, components, n)
+            _set_cpu_budget(budget, cpu_hard)
+            try:
+                total, components = _evaluate(state, fn_loop, fn_vec, obs, act, target)
+                problem = _check(total, components, n)
+            finally:
+                _disarm()
+        except CpuBudgetExceeded:
+            problem = f"CPU time limit exceeded ({budget:.3g} s for {n} rows)"
         except MemoryError:
             problem = "MemoryError: the reward program exceeded its memory limit"
         except RecursionError:
@@ -197,7 +363,7 @@ def main() -> None:
             continue
         names = list(components)
         body = total.tobytes() + b"".join(components[k].tobytes() for k in names)
-        _write(stdout, {"ok": True, "mode": mode, "components": names}, body)
+        _write(stdout, {"ok": True, "mode": state["mode"], "components": names}, body)
 
 
 if __name__ == "__main__":

@@ -95,8 +95,30 @@ def extract_code(answer: str) -> str:
     return candidates[-1]
 
 
+_MODULE_NAMES = {"np": "numpy", "numpy": "numpy", "math": "math"}
+# What each provided module (or submodule) lets reward code reach: ``module.attr`` for these names only.
+_MODULE_ATTRS = {"numpy": _NUMPY_ATTRS, "math": _MATH_ATTRS, "numpy.linalg": {"norm"}}
+_SUBMODULES = {"numpy.linalg"}  # attributes of the provided modules that are modules themselves
+
+
+def _module_path(node: ast.AST) -> str | None:
+    """The module an expression evaluates to (``numpy``, ``math``, ``numpy.linalg``), or None for any other value."""
+    if isinstance(node, ast.Name):
+        return _MODULE_NAMES.get(node.id)
+    if isinstance(node, ast.Attribute):
+        base = _module_path(node.value)
+        if base is not None and f"{base}.{node.attr}" in _SUBMODULES:
+            return f"{base}.{node.attr}"
+    return None
+
+
 def validate(source: str) -> ast.Module:
-    """Check ``source`` against the allow-list; returns its AST or raises with the first violation."""
+    """Check ``source`` against the allow-list; returns its AST or raises with the first violation.
+
+    A module (``np``, ``math``, ``np.linalg``) may only be the base of an attribute on its allow-list
+    (``np.linalg.norm(...)``): never bound to a name, passed, returned, stored in a container or used as a default,
+    since ``m = np.linalg`` followed by ``m.<anything>`` would get past the attribute allow-list.
+    """
     try:
         tree = ast.parse(source)
     except SyntaxError as err:
@@ -107,6 +129,7 @@ def validate(source: str) -> ast.Module:
             defined.add(node.name)
     assigned = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
     assigned |= {a.arg for n in ast.walk(tree) if isinstance(n, ast.arguments) for a in n.args + n.kwonlyargs}
+    bases = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
     for node in ast.walk(tree):
         line = getattr(node, "lineno", "?")
         if not isinstance(node, _ALLOWED_NODES):
@@ -120,23 +143,26 @@ def validate(source: str) -> ast.Module:
                 raise RewardProgramError(f"line {line}: decorators are not allowed")
             if node.args.vararg or node.args.kwarg:
                 raise RewardProgramError(f"line {line}: *args/**kwargs are not allowed")
+        if isinstance(node, ast.arg) and (node.arg.startswith("_") or node.arg in _MODULE_NAMES):
+            raise RewardProgramError(f"line {line}: {node.arg!r} cannot be a parameter name")
+        module = _module_path(node)
+        if module is not None and id(node) not in bases:
+            shown = module.replace("numpy", "np")
+            raise RewardProgramError(
+                f"line {line}: the module {shown} may only be used as {shown}.<function> (not bound, passed or stored)"
+            )
         if isinstance(node, ast.Attribute):
             _check_attribute(node, line)
         if isinstance(node, ast.Name):
             name = node.id
             if name.startswith("_"):
                 raise RewardProgramError(f"line {line}: name {name!r} is not allowed (no private or dunder names)")
-            if name in ("np", "numpy", "math") and isinstance(node.ctx, ast.Load):
+            if name in _MODULE_NAMES and isinstance(node.ctx, ast.Load):
                 continue  # checked where used as an attribute base
             if isinstance(node.ctx, ast.Load) and name not in _BUILTINS | assigned | defined:
                 raise RewardProgramError(f"line {line}: unknown name {name!r} (only numpy, math and safe builtins)")
-            if isinstance(node.ctx, ast.Store) and name in ("np", "numpy", "math", *_BUILTINS):
+            if isinstance(node.ctx, ast.Store) and name in (*_MODULE_NAMES, *_BUILTINS):
                 raise RewardProgramError(f"line {line}: cannot rebind {name!r}")
-    # the module names may only appear as the base of an allowed attribute
-    bases = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Name) and node.id in ("np", "numpy", "math") and id(node) not in bases:
-            raise RewardProgramError(f"line {node.lineno}: {node.id!r} may only be used as {node.id}.<function>")
     entry = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == ENTRY]
     if not entry:
         raise RewardProgramError(f"no function {ENTRY} defined")
@@ -150,36 +176,51 @@ def _check_attribute(node: ast.Attribute, line) -> None:
     attr = node.attr
     if attr.startswith(_BANNED_ATTR_PREFIXES) or attr in _BANNED_ATTRS:
         raise RewardProgramError(f"line {line}: attribute {attr!r} is not allowed")
-    base = node.value
-    if isinstance(base, ast.Name) and base.id in ("np", "numpy") and attr not in _NUMPY_ATTRS:
-        raise RewardProgramError(f"line {line}: numpy.{attr} is not on the allow-list")
-    if isinstance(base, ast.Name) and base.id == "math" and attr not in _MATH_ATTRS:
-        raise RewardProgramError(f"line {line}: math.{attr} is not on the allow-list")
-    if (
-        isinstance(base, ast.Attribute)
-        and base.attr == "linalg"
-        and isinstance(base.value, ast.Name)
-        and base.value.id in ("np", "numpy")
-        and attr != "norm"
-    ):
-        raise RewardProgramError(f"line {line}: numpy.linalg.{attr} is not on the allow-list")
+    module = _module_path(node.value)
+    if module is None:
+        return
+    if attr not in _MODULE_ATTRS[module]:
+        raise RewardProgramError(f"line {line}: {module}.{attr} is not on the allow-list")
+    if not isinstance(node.ctx, ast.Load):
+        raise RewardProgramError(f"line {line}: cannot assign to {module}.{attr}")
 
 
 @dataclass(frozen=True)
 class SandboxLimits:
     """Limits of one reward-program worker.
 
+    A call on ``n`` rows may use ``cpu_budget(n) = min(cpu_s, cpu_base_s + cpu_per_row_s * n)`` CPU seconds and
+    ``wall_budget(n) = min(wall_s, 1.5 * cpu_budget(n) + 5)`` wall-clock seconds.
+
+    The defaults, measured on a 2-core x86 CPU: an ordinary vectorised program (``corerl.bench.TYPICAL_PROGRAM``,
+    39-d observations) costs 0.9-1.8 us of worker CPU per row, a branchy one run per row 46 us. At 150 us per row
+    the vectorised one has over 80x headroom, the per-row one 3x, and a full chunk (131,072 rows, 4 of them for a
+    500,000-row relabel) gets 20.7 s, capped at ``cpu_s`` = 20 s, what every call had before; a program that loops
+    forever on 64 rows is stopped after 1.01 s of CPU instead of 20.
+
     Attributes:
-        cpu_s: CPU seconds per call (the worker is killed beyond it).
-        wall_s: Wall-clock seconds per call, startup included.
+        cpu_s: Most CPU seconds of one call, whatever its size.
+        wall_s: Most wall-clock seconds of one call, and of the worker's startup.
         memory_mb: Address-space cap of the worker.
         chunk: Transitions per call when evaluating a large batch.
+        cpu_base_s: CPU seconds of every call, whatever its size.
+        cpu_per_row_s: CPU seconds added per row of the call.
     """
 
     cpu_s: float = 20.0
     wall_s: float = 30.0
     memory_mb: int = 2048
     chunk: int = 131_072
+    cpu_base_s: float = 1.0
+    cpu_per_row_s: float = 150e-6
+
+    def cpu_budget(self, rows: int) -> float:
+        """CPU seconds a call on ``rows`` rows may use."""
+        return min(self.cpu_s, self.cpu_base_s + self.cpu_per_row_s * rows)
+
+    def wall_budget(self, rows: int) -> float:
+        """Wall-clock seconds a call on ``rows`` rows may take (1.5x its CPU budget plus 5 s for a loaded host)."""
+        return min(self.wall_s, 1.5 * self.cpu_budget(rows) + 5.0)
 
 
 _WORKER_FILE = str(Path(__file__).with_name("_worker.py"))
@@ -205,19 +246,21 @@ class _Worker:
             self.kill()
             raise RewardProgramError(f"reward code failed to load: {reply['error']}")
 
-    def call(self, header: dict, payload: bytes) -> tuple[dict, bytes]:
+    def call(self, header: dict, payload: bytes, wall_s: float | None = None) -> tuple[dict, bytes]:
         header = {**header, "payload_bytes": len(payload)}
         raw = json.dumps(header).encode()
+        wall_s = self.limits.wall_s if wall_s is None else wall_s
         try:
             self.proc.stdin.write(struct.pack("<I", len(raw)) + raw + payload)
             self.proc.stdin.flush()
-            head = self._read(4)
+            deadline = time.monotonic() + wall_s
+            head = self._read(4, deadline)
             (size,) = struct.unpack("<I", head)
-            reply = json.loads(self._read(size))
-            body = self._read(int(reply.get("payload_bytes", 0)))
+            reply = json.loads(self._read(size, deadline))
+            body = self._read(int(reply.get("payload_bytes", 0)), deadline)
         except TimeoutError:  # before OSError, its base class
             self.kill()
-            raise RewardProgramError(f"reward program timed out (wall-clock limit {self.limits.wall_s:g} s)") from None
+            raise RewardProgramError(f"reward program timed out (wall-clock limit {wall_s:.3g} s)") from None
         except (BrokenPipeError, EOFError, struct.error, json.JSONDecodeError, OSError, ValueError):
             self.kill()
             code = self.proc.poll()
@@ -225,10 +268,9 @@ class _Worker:
             raise RewardProgramError(f"reward program killed its worker ({why})") from None
         return reply, body
 
-    def _read(self, n: int) -> bytes:
+    def _read(self, n: int, deadline: float) -> bytes:
         out = bytearray()
         fd = self.proc.stdout.fileno()
-        deadline = time.monotonic() + self.limits.wall_s
         while len(out) < n:
             left = deadline - time.monotonic()
             if left <= 0 or not select.select([fd], [], [], left)[0]:
@@ -292,9 +334,10 @@ class RewardProgram:
     def _call(self, obs, act, target):
         n = len(obs)
         worker = self._ensure_worker()
-        header = {"n": n, "dims": [obs.shape[1], act.shape[1], target.shape[1]], "cpu_s": self.limits.cpu_s}
+        header = {"n": n, "dims": [obs.shape[1], act.shape[1], target.shape[1]], "cpu_s": self.limits.cpu_budget(n)}
+        payload = obs.tobytes() + act.tobytes() + target.tobytes()
         try:
-            reply, body = worker.call(header, obs.tobytes() + act.tobytes() + target.tobytes())
+            reply, body = worker.call(header, payload, self.limits.wall_budget(n))
         except RewardProgramError:
             self._worker = None  # replaced on the next call, never waited on
             raise
