@@ -172,6 +172,25 @@ def test_llm_proposer_falls_back_to_single_calls_when_n_is_rejected(tmp_path):
         server.close()
 
 
+def test_llm_proposer_on_a_server_refusing_everything_sends_two_requests_not_k_more(tmp_path):
+    from corerl.config import ProviderConfig
+    from corerl.errors import ProviderError
+    from corerl.feedback.client import ChatClient
+    from tests.fake_openai import FakeOpenAI
+
+    server = FakeOpenAI(lambda body: const(0.1))
+    try:
+        for _ in range(6):
+            server.script.append(("status", 400, {}, {"error": {"message": "bad request"}}))
+        config = ProviderConfig(provider="vllm", base_url=server.url, model="m", backoff_s=0.01, cache="off")
+        proposer = LLMProposer(ChatClient(config, tmp_path / "c.sqlite"))
+        with pytest.raises(ProviderError):
+            proposer.propose(task_spec("metaworld/hammer"), None, None, 4)
+        assert [r["n"] for r in server.requests] == [4, 1]
+    finally:
+        server.close()
+
+
 def test_offline_proposer_never_writes_two_components_of_one_name():
     from corerl.rewards.program import compile_reward_program
     from corerl.rewards.proposers import OfflineProposer, PolicyFeedback
@@ -196,14 +215,18 @@ def _formal_source_over(program, first_x=0.0, n=6):
 
     import torch
 
-    from corerl.modules.formal import _program_source
+    from corerl.interface import BufferView
+    from corerl.modules.formal import program_source
+    from corerl.rl.buffer import ReplayBuffer
 
     rng = np.random.default_rng(0)
     obs = rng.normal(0, 0.3, (n, 39))
     obs[0, 0] = first_x
-    buffer = types.SimpleNamespace(next_obs=torch.as_tensor(obs), action=torch.as_tensor(rng.uniform(-1, 1, (n, 4))))
-    trainer = types.SimpleNamespace(buffer=buffer, spec=task_spec("metaworld/drawer-open"))
-    return _program_source(trainer, [program], clip=0.5), np.arange(n)
+    buffer = ReplayBuffer(n, 39, 4, ("env_dense",), torch.device("cpu"), torch.Generator())
+    for row in obs:
+        buffer.add(row, rng.uniform(-1, 1, 4), row, False, {"env_dense": 0.0}, 0)
+    ctx = types.SimpleNamespace(buffer=BufferView(buffer), spec=task_spec("metaworld/drawer-open"))
+    return program_source(ctx, [program], clip=0.5), np.arange(n)
 
 
 def test_formal_reward_survives_one_dead_worker(caplog):
@@ -214,9 +237,9 @@ def test_formal_reward_survives_one_dead_worker(caplog):
     assert source(idx) == pytest.approx([0.5] * 6)  # clipped at the formal clip
     worker = program._worker
 
-    def dies_mid_call(header, payload):  # as under the kernel's OOM killer: the process ends during the call
+    def dies_mid_call(header, payload, *args):  # as under the kernel's OOM killer: the process ends during the call
         worker.proc.kill()
-        return type(worker).call(worker, header, payload)
+        return type(worker).call(worker, header, payload, *args)
 
     worker.call = dies_mid_call
     with caplog.at_level("WARNING", logger="corerl.modules.formal"):

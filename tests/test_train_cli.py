@@ -12,6 +12,12 @@ import torch
 from corerl.cli import main
 from corerl.config import apply_overrides, preset
 from corerl.train import Trainer
+from tests.test_cli_help import help_defaults
+
+
+def _leaves(tree: dict, prefix: str = ""):
+    for key, value in tree.items():
+        yield from _leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else [(prefix + key, value)]
 
 
 def _smoke(**kw):
@@ -33,7 +39,7 @@ def test_cli_lists_tasks_and_methods(capsys):
         (["train", "--task", "nope"], "valid tasks: metaworld/soccer"),
         (["train", "--method", "nope"], "valid methods: core, frm, rrm"),
         (["train", "--steps", "abc"], "invalid int value"),
-        (["train", "--steps", "-5"], "steps must be > 0"),
+        (["train", "--steps", "-5"], "--steps must be >= 1, got -5"),
         (["train", "--preset", "nope"], "invalid choice"),
         (["train", "--teacher", "nope"], "valid: simulated, scripted, vlm"),
         (["train", "--proposer", "gpt"], "valid: offline, llm"),
@@ -61,6 +67,10 @@ def test_train_writes_the_run_folder(tmp_path):
     assert (run / "videos" / "final.mp4").stat().st_size > 1000
     config = json.loads((run / "config.json").read_text())
     assert config["sac"]["hidden_units"] == 32 and config["task"] == "metaworld/drawer-open"
+    recorded = {f"{k}.{n}": v for k, sub in config.items() if isinstance(sub, dict) for n, v in _leaves(sub)}
+    recorded.update({k: v for k, v in config.items() if not isinstance(v, dict)})
+    given = {"video": True, "video_size": 64}
+    assert recorded == {**help_defaults("smoke"), **given}  # `train --preset smoke --help` showed these values
     assert main(["eval", str(run), "--episodes", "1"]) == 0
     assert (run / "eval_step1000.json").exists()
 
@@ -84,20 +94,35 @@ def test_resume_continues_exactly(tmp_path, precision):
     assert rows(tmp_path / "full") == rows(tmp_path / "part")
 
 
-def test_cli_resume_after_a_kill(tmp_path):
+def test_cli_resume_after_a_kill_ends_as_an_unbroken_run(tmp_path):
+    def outcome(run):
+        rows = [
+            {k: v for k, v in r.items() if k not in ("steps_per_s", "wall_s")}
+            for r in csv.DictReader((run / "metrics.csv").open())
+        ]
+        summary = json.loads((run / "summary.json").read_text())
+        actor = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)["sac"]["actor"]
+        return rows, {k: v for k, v in summary.items() if k not in ("wall_hours", "steps_per_s")}, actor
+
+    argv = ["train", "--preset", "smoke", "--steps", "2000"]
+    assert main([*argv, "--out", str(tmp_path / "unbroken")]) == 0
     run = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "corerl", "train", "--preset", "smoke", "--steps", "2000", "--out", str(run)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "corerl", *argv, "--out", str(run)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 240
-    while not (run / "checkpoints" / "latest.pt").exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(0.5)
+    while len((run / "metrics.csv").read_text().splitlines() if (run / "metrics.csv").exists() else []) < 2:
+        assert time.time() < deadline and proc.poll() is None
+        time.sleep(0.1)
+    time.sleep(1.0)  # past the step-500 checkpoint, inside the second episode
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert not (run / "summary.json").exists()
     assert main(["train", "--resume", str(run)]) == 0
-    steps = [int(r["step"]) for r in csv.DictReader((run / "metrics.csv").open())]
-    assert steps == list(range(500, 2001, 500))
-    assert json.loads((run / "summary.json").read_text())["steps"] == 2000
+    (rows_a, summary_a, actor_a), (rows_b, summary_b, actor_b) = outcome(tmp_path / "unbroken"), outcome(run)
+    assert [int(r["step"]) for r in rows_b] == list(range(500, 2001, 500))
+    assert rows_a == rows_b and summary_a == summary_b  # every row once, with the unbroken run's numbers
+    assert all(torch.equal(actor_a[k], actor_b[k]) for k in actor_a)
 
 
 @pytest.mark.parametrize("command", ["train", "teacher-stats", "frm", "rrm", "report", "bench", "eval"])

@@ -1,169 +1,47 @@
-"""``corerl`` command line: tasks, methods, train, eval. Flags are generated from the config dataclasses."""
+"""``corerl`` command line: tasks, methods, train, eval. Flags are generated from the config dataclasses.
+
+Every config flag's help is its field's docstring, its accepted values come from the field's type (choices, range)
+and its shown default is the value a run with the chosen ``--preset`` records in ``config.json``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import os
 import sys
+import tempfile
 from datetime import datetime
 from pathlib import Path
 
+from corerl.cli_parser import (
+    DEFAULT_PRESET,
+    STEPS_PER_S,
+    build_parser,
+    dotted,
+    flag_overrides,
+    paths,
+    requested_preset,
+)
 from corerl.config import (
-    PRESETS,
+    METHOD_SECTIONS,
     FormalConfig,
     ResidualConfig,
     TeacherConfig,
     TrainConfig,
     apply_overrides,
-    field_docs,
     preset,
 )
-from corerl.errors import ConfigError, CorerlError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
-        sys.stderr.write(f"corerl: error: {message}\n")
-        raise SystemExit(2)
-
-
-def _add_config_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
-    """One flag per dataclass field (``--a.b-c`` for nested ones); dests are the dotted field paths."""
-    docs = field_docs(cls)
-    nested = []
-    for f in dataclasses.fields(cls):
-        default = getattr(cls(), f.name)
-        if dataclasses.is_dataclass(default):
-            nested.append((f.name, type(default)))
-            continue
-        flag = f"--{prefix.replace('_', '-')}{f.name.replace('_', '-')}"
-        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
-        if isinstance(default, bool):
-            parser.add_argument(
-                flag, dest=prefix + f.name, action=argparse.BooleanOptionalAction, default=None, help=help_text
-            )
-        else:
-            kind = type(default)
-            parser.add_argument(
-                flag, dest=prefix + f.name, type=kind, default=None, metavar=kind.__name__.upper(), help=help_text
-            )
-    for name, sub in nested:
-        group = parser.add_argument_group(f"{prefix}{name}") if not prefix else parser
-        _add_config_flags(group, sub, prefix=f"{prefix}{name}.")
-
-
-def _overrides(args: argparse.Namespace) -> dict:
-    """Nested TrainConfig overrides from the flags that were given on the command line."""
-    top = {f.name for f in dataclasses.fields(TrainConfig)}
-    return {k: v for k, v in _dotted(args, "").items() if k in top}
-
-
-def _dotted(args: argparse.Namespace, prefix: str) -> dict:
-    """Nested overrides from the given flags whose dests start with ``prefix`` (the prefix removed)."""
-    out: dict = {}
-    for key, value in vars(args).items():
-        if value is None or not key.startswith(prefix):
-            continue
-        node = out
-        *parents, leaf = key[len(prefix) :].split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return out
-
-
-def _rollout_flags(parser: argparse.ArgumentParser, pairs: int) -> None:
-    """Flags shared by the stand-alone analyses: rollouts, labelled pairs, teacher, seed, output folder."""
-    parser.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
-    parser.add_argument("--pairs", "--labels", dest="pairs", type=int, default=pairs, help="segment pairs to label")
-    parser.add_argument("--episodes", type=int, default=20, help="rollout episodes (random mixed with the expert)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of rollouts, sampling and teacher")
-    parser.add_argument("--out", type=Path, default=None, help="folder for outputs, cache and query logs")
-    _add_config_flags(parser, TeacherConfig, prefix="teacher.")
-    parser.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
-
-
-def _build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="corerl", description="CoRe and its baselines: preference-aligned RL on MetaWorld.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    sub.add_parser("tasks", help="list the tasks")
-    sub.add_parser("methods", help="list the methods")
-    train = sub.add_parser("train", help="train a policy")
-    train.add_argument("--preset", default="metaworld", choices=list(PRESETS), help="named settings to start from")
-    train.add_argument(
-        "--out", type=Path, default=None, help="run folder (default: runs/<task>_<method>_s<seed>_<time>)"
-    )
-    train.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="RUN_DIR",
-        help="continue the run in RUN_DIR from its last checkpoint (other flags are ignored)",
-    )
-    _add_config_flags(train, TrainConfig)
-    short = train.add_argument_group("shortcuts")
-    short.add_argument("--teacher", dest="teacher.teacher", default=None, help="= --teacher.teacher")
-    short.add_argument("--proposer", dest="frm.proposer", default=None, help="= --frm.proposer")
-    short.add_argument(
-        "--frm-iterations",
-        type=int,
-        default=None,
-        metavar="I",
-        help="preference refinements of the formal reward (FRM^I): sets --frm.searches I+1",
-    )
-    short.add_argument(
-        "--vlm-provider", dest="teacher.provider.provider", default=None, help="= --teacher.provider.provider"
-    )
-    short.add_argument("--vlm-model", dest="teacher.provider.model", default=None, help="= --teacher.provider.model")
-    short.add_argument("--llm-provider", dest="frm.provider.provider", default=None, help="= --frm.provider.provider")
-    short.add_argument("--llm-model", dest="frm.provider.model", default=None, help="= --frm.provider.model")
-    evaluate = sub.add_parser("eval", help="evaluate a run's final policy and write a video")
-    evaluate.add_argument("run_dir", type=Path)
-    evaluate.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
-    stats = sub.add_parser("teacher-stats", help="label quality of a teacher against true progress (paper Fig. 5)")
-    _rollout_flags(stats, pairs=1000)
-    stats.add_argument("--segment", type=int, default=20, help="segment length")
-    stats.add_argument("--batch", type=int, default=20, help="pairs per query session")
-    frm = sub.add_parser("frm", help="the formal-reward search alone on labelled rollouts (F_p per candidate)")
-    _rollout_flags(frm, pairs=500)
-    frm.add_argument("--proposer", dest="frm.proposer", default=None, help="offline or llm")
-    frm.add_argument("--iterations", type=int, default=5, help="searches")
-    frm.add_argument("--candidates", type=int, default=4, help="candidates per search")
-    _add_config_flags(frm, FormalConfig, prefix="frm.")
-    rrm = sub.add_parser("rrm", help="learn a residual reward from labelled rollouts, session by session; rho")
-    _rollout_flags(rrm, pairs=500)
-    rrm.add_argument("--kl-weights", default="5,0", help="comma-separated alphas to compare on the same labels")
-    rrm.add_argument("--frame-size", type=int, default=48, help="frame side the reward model consumes")
-    _add_config_flags(rrm, ResidualConfig, prefix="rrm.")
-    bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
-    bench.add_argument(
-        "what",
-        choices=["sac", "overhead", "relabel", "render", "reward-model", "memory", "learning"],
-        help="which benchmark",
-    )
-    bench.add_argument(
-        "--steps",
-        type=int,
-        default=None,
-        help="env steps (sac 3000, overhead 6000, learning 200k), transitions (relabel 500k) or run length (memory)",
-    )
-    bench.add_argument("--task", default=None, help="task (sac, render: sweep-into; overhead, learning: drawer-open)")
-    bench.add_argument("--threads", type=int, default=2, help="torch threads (sac, overhead, reward-model)")
-    bench.add_argument("--seed", type=int, default=0, help="seed of both learners (learning)")
-    bench.add_argument("--eval-every", type=int, default=10_000, help="steps between evaluations (learning)")
-    bench.add_argument("--out", default="runs/bench-learning", help="folder of the runs and the plot (learning)")
-    report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
-    report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
-    report.add_argument("--plot", type=Path, default=None, help="PNG path (default: report.png beside the first)")
-    return parser
+from corerl.errors import CheckpointError, ConfigError, CorerlError
+from corerl.run_checks import check_device, check_run
 
 
 def _cmd_frm(args: argparse.Namespace) -> None:
     from corerl.analysis.standalone import run_frm
 
-    teacher = apply_overrides(TeacherConfig(), _dotted(args, "teacher."))
-    formal = apply_overrides(FormalConfig(), _dotted(args, "frm."))
+    teacher = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
+    formal = apply_overrides(FormalConfig(), dotted(args, "frm."), "frm.")
     records = run_frm(
         args.task,
         formal.proposer,
@@ -190,8 +68,8 @@ def _cmd_frm(args: argparse.Namespace) -> None:
 def _cmd_rrm(args: argparse.Namespace) -> None:
     from corerl.analysis.standalone import run_rrm
 
-    teacher = apply_overrides(TeacherConfig(), _dotted(args, "teacher."))
-    residual = apply_overrides(ResidualConfig(), _dotted(args, "rrm."))
+    teacher = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
+    residual = apply_overrides(ResidualConfig(), dotted(args, "rrm."), "rrm.")
     try:
         alphas = [float(a) for a in args.kl_weights.split(",")]
     except ValueError:
@@ -250,7 +128,7 @@ def _cmd_teacher_stats(args: argparse.Namespace) -> None:
     from corerl.tasks import task_spec
 
     spec = task_spec(args.task)
-    config = apply_overrides(TeacherConfig(), _dotted(args, "teacher."))
+    config = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
     _, teacher, pairs, labels = label_rollout_pairs(
         args.task, config, args.pairs, args.episodes, args.segment, args.seed, out=args.out, batch=args.batch
     )
@@ -280,27 +158,93 @@ def _cmd_methods() -> None:
         print(f"{name:12s} {m.paper_row:12s} {m.description}")
 
 
-def _cmd_train(args: argparse.Namespace) -> None:
-    from corerl.methods import get_method
-    from corerl.tasks import task_spec
-    from corerl.train import Trainer, load_run_config
+def resolve_train_config(args: argparse.Namespace) -> tuple[TrainConfig, list[str]]:
+    """The config ``corerl train`` runs with these (fresh-run) arguments, and the dotted paths of the given flags.
 
+    Every value is checked here (:func:`corerl.config.validate`, :func:`corerl.run_checks.check_run`), before any work.
+    """
+    overrides = flag_overrides(args)
+    if args.frm_iterations is not None:
+        overrides.setdefault("frm", {})["searches"] = args.frm_iterations + 1
+    config = apply_overrides(preset(args.preset or DEFAULT_PRESET), overrides)
+    given = paths(overrides)
+    return check_run(config, given), given
+
+
+def _check_out(out: Path) -> None:
+    """One line before any work unless ``out`` is or can become a folder we can write."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file, not a folder")
+    existing = out
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(f"--out {out}: {existing} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".corerl-write-probe-", dir=existing)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ConfigError(f"--out {out} is not writable ({err.strerror or err} in {existing})") from None
+
+
+def _check_endpoints(config: TrainConfig) -> None:
+    """One cheap request to each real LLM/VLM endpoint the run will query (not in replay mode), before any work."""
+    from corerl.feedback.client import check_reachable
+
+    used = METHOD_SECTIONS.get(config.method)
+    for section, provider, real in (
+        ("teacher", config.teacher.provider, config.teacher.teacher == "vlm"),
+        ("frm", config.frm.provider, config.frm.proposer == "llm"),
+    ):
+        if real and (used is None or section in used) and provider.cache != "replay":
+            check_reachable(provider, f"{section}.provider")
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h" if seconds >= 5400 else f"{max(1, round(seconds / 60))} min"
+
+
+def _given_flags(argv: list[str]) -> list[str]:
+    """The options in ``argv`` besides ``--resume`` (as typed, without values)."""
+    flags = [arg.partition("=")[0] for arg in argv if arg.startswith("--") and arg != "--"]
+    return list(dict.fromkeys(f for f in flags if f != "--resume"))
+
+
+def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
     if args.resume is not None:
-        config = load_run_config(args.resume)
+        extra = _given_flags(argv)
+        if extra:
+            raise ConfigError(
+                f"--resume continues {args.resume} exactly as its config.json says and takes no other flags "
+                f"(got {' '.join(extra)}); for other settings start a new run with --out"
+            )
+        from corerl.train import CHECKPOINT, Trainer, load_run_config
+
+        config = check_run(load_run_config(args.resume))
+        if not (args.resume / CHECKPOINT).exists():
+            raise CheckpointError(f"no checkpoint to resume at {args.resume / CHECKPOINT}")
+        _check_endpoints(config)
         trainer = Trainer(config, args.resume, resume=True)
         print(f"resuming {args.resume} at step {trainer.step}", file=sys.stderr)
     else:
-        overrides = _overrides(args)
-        if args.frm_iterations is not None:
-            if args.frm_iterations < 0:
-                raise ConfigError(f"--frm-iterations must be >= 0, got {args.frm_iterations}")
-            overrides.setdefault("frm", {})["searches"] = args.frm_iterations + 1
-        config = apply_overrides(preset(args.preset), overrides)
-        task_spec(config.task)
-        get_method(config.method)
+        config, _ = resolve_train_config(args)
         out = args.out or Path("runs") / (
             f"{config.task.replace('/', '-')}_{config.method}_s{config.seed}_{datetime.now():%Y%m%d-%H%M%S}"
         )
+        _check_out(out)
+        _check_endpoints(config)
+        if args.task is None and args.method is None and args.preset is None:
+            print(
+                f"corerl: no --task, --method or --preset given: training {config.method} on {config.task} "
+                f"(--preset {DEFAULT_PRESET}) for {config.steps:,} steps, about "
+                f"{_duration(config.steps / STEPS_PER_S)} at ~{STEPS_PER_S} steps/s; see corerl train --help",
+                file=sys.stderr,
+            )
+        from corerl.train import CHECKPOINT, Trainer
+
+        if (out / CHECKPOINT).exists():
+            raise CheckpointError(f"--out {out} already holds a run; continue it with --resume {out} or another --out")
         trainer = Trainer(config, out)
         print(f"run folder: {out}", file=sys.stderr)
     summary = trainer.run()
@@ -326,6 +270,7 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     from corerl.video import write_mp4
 
     config = dataclasses.replace(load_run_config(args.run_dir), tensorboard=False, progress_bar=False)
+    check_device(config.device)
     trainer = Trainer(config, args.run_dir, resume=True)
     success, ret = trainer.evaluate(args.episodes, video_size=config.video_size)
     video = write_mp4(args.run_dir / "videos" / f"eval_step{trainer.step}.mp4", trainer.last_video)
@@ -343,12 +288,13 @@ def _cmd_eval(args: argparse.Namespace) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``corerl`` console script."""
-    args = _build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(requested_preset(argv)).parse_args(argv)
     try:
         {
             "tasks": lambda: _cmd_tasks(),
             "methods": lambda: _cmd_methods(),
-            "train": lambda: _cmd_train(args),
+            "train": lambda: _cmd_train(args, argv),
             "eval": lambda: _cmd_eval(args),
             "teacher-stats": lambda: _cmd_teacher_stats(args),
             "frm": lambda: _cmd_frm(args),

@@ -24,14 +24,13 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.special import ndtr, ndtri
 
-from corerl.config import TeacherConfig
+from corerl.config import TEACHERS, TeacherConfig
 from corerl.errors import ConfigError, ParseError, ProviderError
 from corerl.feedback.templates import load_prompt
 from corerl.types import NO_PREFERENCE, PREFER_FIRST, PREFER_SECOND, Preference, SegmentPair, importance_weights
 
 #: Paper Fig. 5, image level (RL-VLM-F-style single-frame queries): correct, incorrect (no preference = rest).
 IMAGE_LEVEL_RATES = (0.416, 0.156)
-TEACHERS = ("simulated", "scripted", "vlm")
 
 
 class Teacher(Protocol):

@@ -11,10 +11,9 @@ from typing import Protocol
 
 import numpy as np
 
+from corerl.config import PROPOSERS as PROPOSERS  # the valid choices (re-exported; defined by the config type)
 from corerl.feedback.templates import load_prompt
 from corerl.tasks.base import TaskSpec
-
-PROPOSERS = ("offline", "llm")
 
 
 @dataclass
@@ -291,7 +290,9 @@ class LLMProposer:
     """Reward-code prompts through :class:`~corerl.feedback.client.ChatClient` (cache, cost, budget apply).
 
     Asks for ``k`` choices in one request (``n=k``); if the server returns fewer, the rest come from single
-    requests. Rejected candidates' reasons (e.g. broken code) go back into the next prompt through
+    requests. If it refuses the ``n=k`` request (some servers reject n > 1), one single request is sent, and the
+    other k - 1 only if that one is answered: a server that refuses everything costs two requests, not k + 1.
+    Rejected candidates' reasons (e.g. broken code) go back into the next prompt through
     :class:`PolicyFeedback`.
 
     Args:
@@ -361,8 +362,8 @@ class LLMProposer:
             texts = list(self.client.complete(Request(messages, n=k, params=params)).texts)
         except BudgetExceeded:
             raise
-        except ProviderError:  # e.g. a server that rejects n > 1: ask k times instead
-            texts = []
+        except ProviderError:  # e.g. a server that rejects n > 1: one single request, and k - 1 more only if it works
+            texts = list(self.client.complete(Request(messages, params={**params, "seed": k})).texts[:1])
         missing = k - len(texts)
         if missing > 0:
             more = self.client.complete_many([Request(messages, params={**params, "seed": i}) for i in range(missing)])

@@ -1,0 +1,337 @@
+"""The ``corerl`` argument parser: flags generated from the config dataclasses, help with each preset's defaults."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+import textwrap
+from pathlib import Path
+
+from corerl.config import (
+    PRESET_DOCS,
+    PRESETS,
+    FormalConfig,
+    ResidualConfig,
+    TeacherConfig,
+    TrainConfig,
+    field_docs,
+    field_specs,
+    flag,
+    preset,
+)
+
+DEFAULT_PRESET = "metaworld"
+STEPS_PER_S = 40  # env-dense on two cores (README); the bare-run estimate
+_ANALYSIS_USAGE = "%(prog)s [--task NAME] [--pairs N] [--seed N] [--out DIR] [--SECTION.SETTING VALUE ...]"
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
+        sys.stderr.write(f"corerl: error: {message}\n")
+        raise SystemExit(2)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions kept as written (pre-wrapped); a long flag with a short help keeps both on one line."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, max_help_position=34, width=_width())
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+    def _format_action(self, action: argparse.Action) -> str:
+        invocation = self._format_action_invocation(action)
+        if action.help and self._current_indent + len(invocation) + 2 > self._max_help_position:
+            line = f"{' ' * self._current_indent}{invocation}  {self._expand_help(action)}"
+            if len(line) <= self._width:
+                return line + "\n"
+        return super()._format_action(action)
+
+
+def _width() -> int:
+    return max(60, min(shutil.get_terminal_size().columns, 120) - 2)
+
+
+def _heading(name: str, note: str) -> str:
+    """A help group's title: its flags' prefix and what the section is, wrapped (argparse adds the colon)."""
+    return textwrap.fill(f"{name}  {note.rstrip('.')}", _width(), subsequent_indent="    ", break_on_hyphens=False)
+
+
+def _wrap(text: str, indent: str = "  ") -> str:
+    return textwrap.fill(text, _width(), initial_indent=indent, subsequent_indent=indent, break_on_hyphens=False)
+
+
+def _int_at_least(low: int):
+    """argparse type: an integer >= ``low`` (the error names the flag, as argparse adds it)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+def _shown(value) -> str:
+    """A default as the help shows it: JSON, so ``json.loads`` of it is the value in ``config.json``."""
+    return json.dumps(value)
+
+
+def _add_section(
+    parser: argparse.ArgumentParser, section, prefix: str, note: str, same_as: dict[type, str] | None = None
+) -> None:
+    """A help group ``--<prefix>*`` with one flag per field of dataclass instance ``section``, then one group per
+    nested section. Dests are the dotted field paths (default None = not given); the help shows ``section``'s own
+    values as the defaults. A section of a class met before (``rlvlmf`` after ``rrm``) refers to the first one's
+    help and shows only its own defaults.
+    """
+    same_as = {} if same_as is None else same_as
+    cls = type(section)
+    earlier = same_as.setdefault(cls, prefix)
+    if earlier != prefix:
+        note += f" The settings of {flag(earlier)}* (see there), with this section's defaults."
+    group = parser.add_argument_group(_heading(f"{flag(prefix)}*", note))
+    docs = field_docs(cls) if earlier == prefix else {}
+    nested = []
+    for name, spec in field_specs(cls).items():
+        default = getattr(section, name)
+        if dataclasses.is_dataclass(default):
+            nested.append(name)
+        else:
+            _add_flag(group, prefix + name, spec, default, docs.get(name, ""))
+    for name in nested:
+        _add_section(parser, getattr(section, name), f"{prefix}{name}.", field_docs(cls)[name], same_as)
+
+
+def _add_flag(group, path: str, spec, default, doc: str, metavar: str | None = None) -> None:
+    """The flag of field ``path``: help = ``doc``, the default shown and the accepted values (unless choices)."""
+    accepted = spec.describe() if spec.choices is None else ""
+    shown = f"(default: {_shown(default)}{'; ' + accepted if accepted else ''})"
+    help_text = f"{doc} {shown}".strip().replace("%", "%%")
+    if spec.kind is bool:
+        group.add_argument(flag(path), dest=path, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        return
+    if metavar is None:
+        metavar = "{" + ",".join(map(str, spec.choices)) + "}" if spec.choices else spec.kind.__name__.upper()
+    group.add_argument(flag(path), dest=path, type=spec.kind, default=None, metavar=metavar, help=help_text)
+
+
+def dotted(args: argparse.Namespace, prefix: str) -> dict:
+    """Nested overrides from the given flags whose dests start with ``prefix`` (the prefix removed)."""
+    out: dict = {}
+    for key, value in vars(args).items():
+        if value is None or not key.startswith(prefix):
+            continue
+        node = out
+        *parents, leaf = key[len(prefix) :].split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def flag_overrides(args: argparse.Namespace) -> dict:
+    """Nested TrainConfig overrides from the flags that were given on the command line."""
+    top = {f.name for f in dataclasses.fields(TrainConfig)}
+    return {k: v for k, v in dotted(args, "").items() if k in top}
+
+
+def paths(tree: dict, prefix: str = "") -> list[str]:
+    """Dotted paths of the leaves of a nested override dict."""
+    out = []
+    for key, value in tree.items():
+        out += paths(value, f"{prefix}{key}.") if isinstance(value, dict) else [prefix + key]
+    return out
+
+
+def _rollout_flags(parser: argparse.ArgumentParser, pairs: int) -> None:
+    """Flags shared by the stand-alone analyses: rollouts, labelled pairs, teacher, seed, output folder."""
+    parser.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
+    parser.add_argument(
+        "--pairs", "--labels", dest="pairs", type=_int_at_least(1), default=pairs, help="segment pairs to label"
+    )
+    parser.add_argument(
+        "--episodes", type=_int_at_least(1), default=20, help="rollout episodes (random mixed with the expert)"
+    )
+    parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of rollouts, sampling and teacher")
+    parser.add_argument("--out", type=Path, default=None, help="folder for outputs, cache and query logs")
+    parser.add_argument("--teacher", dest="teacher.teacher", metavar="NAME", help="= --teacher.teacher")
+    _add_section(parser, TeacherConfig(), "teacher.", TeacherConfig.__doc__ or "")
+
+
+def _train_epilog(name: str) -> str:
+    lines = ["presets (--preset NAME):"]
+    lines += [
+        textwrap.fill(
+            PRESET_DOCS.get(p, ""),
+            _width(),
+            initial_indent=f"  {p:11s} ",
+            subsequent_indent=" " * 14,
+            break_on_hyphens=False,
+        )
+        for p in PRESETS
+    ]
+    note = (
+        f"The defaults shown are those of --preset {name}: the values its run records in config.json "
+        "(`corerl train --preset NAME --help` shows another preset's). Without --task, --method and --preset a run "
+        f"is env-dense on metaworld/drawer-open with --preset {DEFAULT_PRESET}. `corerl tasks` and `corerl methods` "
+        "describe the tasks and methods."
+    )
+    return "\n".join([*lines, "", _wrap(note, "")])
+
+
+def _add_train(sub, preset_name: str) -> None:
+    from corerl.methods import method_names
+    from corerl.tasks import task_names
+
+    defaults = preset(preset_name)
+    train = sub.add_parser(
+        "train",
+        help="train a policy",
+        formatter_class=_Formatter,
+        usage="corerl train [--preset NAME] [--task NAME] [--method NAME] [--steps N]\n"
+        "                    [--out DIR | --resume RUN_DIR] [--SECTION.SETTING VALUE ...]",
+        description="Train a policy with a method on a task. Every setting of the run is a flag.",
+        epilog=_train_epilog(preset_name),
+    )
+    run = train.add_argument_group("run")
+    run.add_argument(
+        "--preset",
+        default=None,
+        choices=list(PRESETS),
+        metavar="NAME",
+        help=f"named settings to start from: {', '.join(PRESETS)} (see below; default: {DEFAULT_PRESET})",
+    )
+    run.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="run folder (default: runs/<task>_<method>_s<seed>_<time>)",
+    )
+    run.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR from its last checkpoint, as its config.json says (no other flags)",
+    )
+    docs = dict(field_docs(TrainConfig))
+    docs["task"] += f" One of {', '.join(task_names())}."
+    docs["method"] += f" One of {', '.join(method_names())}."
+    sections = []
+    for name, spec in field_specs(TrainConfig).items():
+        if dataclasses.is_dataclass(spec.kind):
+            sections.append(name)
+        else:
+            metavar = "NAME" if name in ("task", "method") else None
+            _add_flag(run, name, spec, getattr(defaults, name), docs[name], metavar)
+    short = train.add_argument_group("shortcuts")
+    short.add_argument("--teacher", dest="teacher.teacher", metavar="NAME", help="= --teacher.teacher")
+    short.add_argument("--proposer", dest="frm.proposer", metavar="NAME", help="= --frm.proposer")
+    short.add_argument(
+        "--frm-iterations",
+        type=_int_at_least(0),
+        default=None,
+        metavar="I",
+        help="preference refinements of the formal reward (FRM^I): sets --frm.searches I+1",
+    )
+    for option, dest in (
+        ("--vlm-provider", "teacher.provider.provider"),
+        ("--vlm-model", "teacher.provider.model"),
+        ("--llm-provider", "frm.provider.provider"),
+        ("--llm-model", "frm.provider.model"),
+    ):
+        short.add_argument(option, dest=dest, metavar="NAME", help=f"= {flag(dest)}")
+    same_as: dict[type, str] = {}
+    for name in sections:
+        _add_section(train, getattr(defaults, name), name + ".", docs[name], same_as)
+
+
+def requested_preset(argv: list[str]) -> str:
+    """The ``--preset`` named in ``argv`` (the defaults ``train --help`` shows), else the default preset."""
+    for i, arg in enumerate(argv):
+        if arg == "--preset" and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith("--preset="):
+            value = arg.partition("=")[2]
+        else:
+            continue
+        if value in PRESETS:
+            return value
+    return DEFAULT_PRESET
+
+
+def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
+    parser = _Parser(prog="corerl", description="CoRe and its baselines: preference-aligned RL on MetaWorld.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("tasks", help="list the tasks")
+    sub.add_parser("methods", help="list the methods")
+    _add_train(sub, preset_name)
+    evaluate = sub.add_parser("eval", help="evaluate a run's final policy and write a video")
+    evaluate.add_argument("run_dir", type=Path)
+    evaluate.add_argument("--episodes", type=_int_at_least(1), default=10, help="evaluation episodes (default: 10)")
+    stats = sub.add_parser(
+        "teacher-stats",
+        help="label quality of a teacher against true progress (paper Fig. 5)",
+        formatter_class=_Formatter,
+        usage=_ANALYSIS_USAGE,
+    )
+    _rollout_flags(stats, pairs=1000)
+    stats.add_argument("--segment", type=_int_at_least(1), default=20, help="segment length")
+    stats.add_argument("--batch", type=_int_at_least(1), default=20, help="pairs per query session")
+    frm = sub.add_parser(
+        "frm",
+        help="the formal-reward search alone on labelled rollouts (F_p per candidate)",
+        formatter_class=_Formatter,
+        usage=_ANALYSIS_USAGE,
+    )
+    _rollout_flags(frm, pairs=500)
+    frm.add_argument("--proposer", dest="frm.proposer", metavar="NAME", help="= --frm.proposer")
+    frm.add_argument("--iterations", type=_int_at_least(1), default=5, help="searches")
+    frm.add_argument("--candidates", type=_int_at_least(1), default=4, help="candidates per search")
+    _add_section(frm, FormalConfig(), "frm.", FormalConfig.__doc__ or "")
+    rrm = sub.add_parser(
+        "rrm",
+        help="learn a residual reward from labelled rollouts, session by session; rho",
+        formatter_class=_Formatter,
+        usage=_ANALYSIS_USAGE,
+    )
+    _rollout_flags(rrm, pairs=500)
+    rrm.add_argument("--kl-weights", default="5,0", help="comma-separated alphas to compare on the same labels")
+    rrm.add_argument("--frame-size", type=_int_at_least(8), default=48, help="frame side the reward model consumes")
+    _add_section(rrm, ResidualConfig(), "rrm.", ResidualConfig.__doc__ or "")
+    bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")
+    bench.add_argument(
+        "what",
+        choices=["sac", "overhead", "relabel", "render", "reward-model", "memory", "learning"],
+        help="which benchmark",
+    )
+    bench.add_argument(
+        "--steps",
+        type=_int_at_least(1),
+        default=None,
+        help="env steps (sac 3000, overhead 6000, learning 200k), transitions (relabel 500k) or run length (memory)",
+    )
+    bench.add_argument("--task", default=None, help="task (sac, render: sweep-into; overhead, learning: drawer-open)")
+    bench.add_argument(
+        "--threads", type=_int_at_least(1), default=2, help="torch threads (sac, overhead, reward-model)"
+    )
+    bench.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of both learners (learning)")
+    bench.add_argument(
+        "--eval-every", type=_int_at_least(1), default=10_000, help="steps between evaluations (learning)"
+    )
+    bench.add_argument("--out", default="runs/bench-learning", help="folder of the runs and the plot (learning)")
+    report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
+    report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
+    report.add_argument("--plot", type=Path, default=None, help="PNG path (default: report.png beside the first)")
+    return parser

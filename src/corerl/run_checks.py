@@ -1,0 +1,65 @@
+"""The checks of a run's config that need the task, the method or the machine (the CLI runs them first)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from corerl.config import METHOD_SECTIONS, ResidualConfig, TrainConfig, field_specs, flag
+from corerl.errors import ConfigError
+from corerl.methods import get_method
+from corerl.tasks import task_spec
+
+_CNN_MIN_FRAME = 47  # the RL-VLM-F CNN's four strided convolutions leave no pixel below this side
+
+
+def check_run(config: TrainConfig, given: Iterable[str] = ()) -> TrainConfig:
+    """The checks that need the task, the method or the machine (:func:`validate` checks each field alone).
+
+    The residual sections' segment length must fit in one episode of the task, and CNN reward models need frames of
+    at least 47 pixels; both for the sections the method reads (:data:`METHOD_SECTIONS`) and for any section whose
+    field is in ``given`` (dotted paths set on the command line). ``--device cuda`` needs a CUDA device.
+
+    Raises:
+        ConfigError: One line naming the flag.
+    """
+
+    try:
+        spec = task_spec(config.task)
+    except ConfigError as err:
+        raise ConfigError(f"--task: {err}") from None
+    try:
+        get_method(config.method)
+    except ConfigError as err:
+        raise ConfigError(f"--method: {err}") from None
+    given = set(given)
+    used = set(METHOD_SECTIONS.get(config.method, ()))
+    for name, spec_ in field_specs(TrainConfig).items():
+        if spec_.kind is not ResidualConfig:
+            continue
+        section = getattr(config, name)
+        if (name in used or f"{name}.segment" in given) and section.segment > spec.episode_length:
+            raise ConfigError(
+                f"{flag(name + '.segment')} {section.segment} is longer than an episode of {config.task} "
+                f"({spec.episode_length} steps)"
+            )
+        if name in used and section.architecture == "cnn" and config.frame_size < _CNN_MIN_FRAME:
+            raise ConfigError(
+                f"--frame-size {config.frame_size} is too small for the CNN reward model of {config.method} "
+                f"(at least {_CNN_MIN_FRAME})"
+            )
+    check_device(config.device)
+    return config
+
+
+def check_device(device: str) -> None:
+    """:class:`ConfigError` unless torch can use ``device`` here."""
+    if not device.startswith("cuda"):
+        return
+    import torch
+
+    if not torch.cuda.is_available():
+        build = "a CPU-only build" if torch.version.cuda is None else f"built for CUDA {torch.version.cuda}"
+        raise ConfigError(f"--device {device}: no CUDA device is available (torch {torch.__version__}, {build})")
+    index = int(device.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ConfigError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s) here")
