@@ -11,7 +11,7 @@ import torch
 from corerl.cli import main
 from corerl.config import apply_overrides, preset
 from corerl.errors import ConfigError
-from corerl.rewards.clip_score import clip_reward
+from corerl.modules.clip_score import clip_reward
 from corerl.rewards.text_feedback import critique
 from corerl.tasks import environment_source, task_names
 from corerl.train import Trainer
@@ -122,12 +122,18 @@ def test_clip_reward_is_cosine_similarity_and_the_baseline_projection():
     rng = np.random.default_rng(0)
     x = torch.nn.functional.normalize(torch.as_tensor(rng.normal(size=(5, 8))), dim=-1)
     g, b = (torch.nn.functional.normalize(torch.as_tensor(rng.normal(size=8)), dim=0) for _ in range(2))
-    assert torch.allclose(clip_reward(x, g, b, 0.0), x @ g)
-    d = (g - b) / (g - b).norm()
-    along = ((x - g) @ d).unsqueeze(-1) * d
-    assert torch.allclose(clip_reward(x, g, b, 1.0), 1 - 0.5 * along.pow(2).sum(-1))
-    half = 0.5 * along + 0.5 * (x - g)
-    assert torch.allclose(clip_reward(x, g, b, 0.5), 1 - 0.5 * half.pow(2).sum(-1))
+    cos = torch.nn.functional.cosine_similarity
+    assert torch.allclose(clip_reward(x, g, b, 0.0), cos(x, g.unsqueeze(0)))  # alpha 0: the plain CLIP score
+    # alpha 1 sees only the direction g - b: a step away from g orthogonal to it costs nothing ...
+    e = torch.as_tensor(rng.normal(size=8))
+    e = e - (e @ (g - b)) / (g - b).pow(2).sum() * (g - b)
+    assert math.isclose(float(clip_reward((g + e).unsqueeze(0), g, b, 1.0)[0]), 1.0, abs_tol=1e-9)
+    # ... while at alpha 0.5 it costs a quarter of the plain score's |e|^2 / 2
+    expected = 1 - 0.125 * float(e.pow(2).sum())
+    assert math.isclose(float(clip_reward((g + e).unsqueeze(0), g, b, 0.5)[0]), expected, abs_tol=1e-9)
+    # the baseline itself lies on that direction: every alpha gives cos(b, g) = g . b for unit vectors
+    for alpha in (0.0, 0.5, 1.0):
+        assert math.isclose(float(clip_reward(b.unsqueeze(0), g, b, alpha)[0]), float(g @ b), abs_tol=1e-9)
     assert math.isclose(float(clip_reward(g.unsqueeze(0), g, b, 0.3)[0]), 1.0)
 
 
@@ -145,5 +151,5 @@ def test_clip_score_runs_on_a_random_tiny_clip(tmp_path):
     col = trainer.buffer.reward_index("clip")
     rewards = trainer.buffer.rewards[: trainer.buffer.size, col]
     assert (rewards.abs() <= 1 + 1e-5).all() and rewards.std() > 0  # cosine similarities, not a constant
-    expected = trainer.plugins["clip_score"]._source(np.arange(5))
+    expected = trainer.modules["clip_score"].source(np.arange(5))
     assert np.allclose(rewards[:5].numpy(), expected, atol=1e-5)  # the stored reward is the frames' CLIP score

@@ -1,5 +1,6 @@
 """The VLM-feedback baselines: PEBBLE pre-training, RL-VLM-F, PrefVLM, ERL-VLM, their parts and their providers."""
 
+import csv
 import json
 import math
 import shutil
@@ -14,8 +15,8 @@ from corerl.config import RatingConfig, SimilarityConfig, apply_overrides, prese
 from corerl.errors import ConfigError, ParseError
 from corerl.feedback.baseline_teachers import SimulatedRater, SimulatedSimilarity, similarity_teacher, true_rating
 from corerl.feedback.parse import parse_image_preference, parse_rating
+from corerl.modules.pebble import knn_state_entropy
 from corerl.preferences import PreferenceStore, RatingStore
-from corerl.pretraining import knn_state_entropy
 from corerl.rewards.rating import inverse_frequency_weights, rating_logits, rating_loss, stratified_batches
 from corerl.rewards.rime import RimeFilter
 from corerl.train import Trainer
@@ -45,11 +46,11 @@ def test_knn_entropy_is_the_distance_to_the_kth_other_state():
 
 def test_pebble_replaces_the_reward_only_while_pretraining_then_resets_the_critic(tmp_path):
     trainer = Trainer(_smoke("rl-vlm-f", steps=500), tmp_path / "r")
-    pebble = trainer.plugins["pebble"]
+    pebble = trainer.modules["pebble"]
     assert (pebble.start, pebble.end, pebble.first_query) == (200, 400, 400)
     seen = []
-    original = trainer.batch_reward
-    trainer.batch_reward = lambda batch, step: seen.append((step, original(batch, step))) or seen[-1][1]
+    (original,) = trainer.batch_transforms
+    trainer.batch_transforms = [lambda batch, step: seen.append((step, original(batch, step))) or seen[-1][1]]
     summary = trainer.run()
     inside = [r for step, r in seen if 200 < step <= 400]
     outside = [r for step, r in seen if step > 400]
@@ -193,19 +194,21 @@ def test_each_baseline_runs_offline_and_reports_its_labels(method, tmp_path):
     per_label = {"rl-vlm-f": 2, "prefvlm": 20, "erl-vlm": 1}[method]
     assert summary["images_queried"] == budget * per_label
     assert summary["images_sent"] == 0 and summary["tokens"] == 0 and summary["cost_usd"] == 0.0
-    rows = (tmp_path / method / "metrics.csv").read_text().splitlines()
-    assert "residual_return" in rows[0]
+    rows = list(csv.DictReader((tmp_path / method / "metrics.csv").open()))
+    # the learned reward reaches the episode rows: 0 is the untrained model's value, the first session is at 400
+    assert [int(r["step"]) for r in rows] == [500, 1000] and all(float(r["residual_return"]) != 0.0 for r in rows)
+    assert all(r["formal_return"] == "" for r in rows)
 
 
 def test_rl_vlm_f_and_prefvlm_use_their_own_budgets_and_models(tmp_path):
     rl = Trainer(_smoke("rl-vlm-f"), tmp_path / "a")
-    assert rl.plugins["residual"].model.kl_weight == 0.0 and rl.plugins["feedback"].sampler.length == 1
-    assert rl.plugins["feedback"].teacher.name == "simulated-vlm-image"
-    assert rl.plugins["feedback"].teacher.config.correct == 0.416
+    assert rl.modules["residual"].model.kl_weight == 0.0 and rl.modules["residual"].sampler.length == 1
+    assert rl.modules["residual"].teacher.name == "simulated-vlm-image"
+    assert rl.modules["residual"].teacher.config.correct == 0.416
     pv = Trainer(_smoke("prefvlm"), tmp_path / "b")
     assert pv.buffer.frames is None and pv.buffer.sim_states is not None  # a state reward model: no frames
-    assert pv.plugins["residual"].model.architecture == "mlp"
-    assert pv.plugins["feedback"].sampler.length == 10
+    assert pv.modules["residual"].model.architecture == "mlp"
+    assert pv.modules["residual"].sampler.length == 10
 
 
 @pytest.mark.parametrize("method", ["rl-vlm-f", "prefvlm", "erl-vlm"])
@@ -223,7 +226,7 @@ def test_killed_baseline_run_resumes_exactly_without_asking_again(method, tmp_pa
     stored = len(store)
     resumed = Trainer(config, tmp_path / "part", resume=True)
     asked = []
-    feedback = resumed.plugins["feedback"]
+    feedback = resumed.modules["rating" if method == "erl-vlm" else "residual"]
     if method == "erl-vlm":
         original = feedback.rater.rate
         feedback.rater.rate = lambda segs, ids: (asked.extend(ids), original(segs, ids))[1]

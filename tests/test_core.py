@@ -41,7 +41,7 @@ def test_residual_column_is_relabelled_within_the_clip(tmp_path):
     trainer.run()
     column = trainer.buffer.rewards[: trainer.buffer.size, trainer.buffer.reward_index("residual")]
     assert column.abs().max() <= 0.5 and column.abs().sum() > 0
-    expected = trainer.reward_sources["residual"](torch.arange(trainer.buffer.size).numpy())
+    expected = trainer.sources["residual"](torch.arange(trainer.buffer.size).numpy())
     assert torch.allclose(column, torch.as_tensor(expected, dtype=column.dtype))
 
 
@@ -50,7 +50,7 @@ def test_ablations_store_only_their_components(tmp_path):
         trainer = Trainer(_smoke(method=method, steps=500), tmp_path / method)
         summary = trainer.run()
         assert ("formal" in trainer.buffer.reward_names) == has_formal
-        assert ("residual" in trainer.reward_sources) == has_residual
+        assert ("residual" in trainer.sources) == has_residual
         if method == "rrm-no-imp":
             assert summary["kl_weight"] == 0.0
         assert summary["labels"] > 0
@@ -71,7 +71,7 @@ def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_querie
 
     resumed = Trainer(config, tmp_path / "part", resume=True)
     assert resumed.step == 500
-    teacher = resumed.plugins["feedback"].teacher
+    teacher = resumed.modules["residual"].teacher
     asked = []
     original = teacher.label
     teacher.label = lambda pairs: (asked.extend(pairs), original(pairs))[1]
@@ -83,6 +83,6 @@ def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_querie
         return [(p.query_id, pref.y) for p, pref in PreferenceStore(run / "preferences.sqlite").items()]
 
     assert labels(tmp_path / "full") == labels(tmp_path / "part")
-    assert full.plugins["formal"].search.best.id == resumed.plugins["formal"].search.best.id
+    assert full.modules["formal"].search.best.id == resumed.modules["formal"].search.best.id
     for a, b in zip(full.sac.actor.parameters(), resumed.sac.actor.parameters(), strict=True):
         assert torch.equal(a, b)

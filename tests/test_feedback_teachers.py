@@ -7,6 +7,7 @@ from corerl.analysis.labels import label_stats
 from corerl.config import ProviderConfig, TeacherConfig
 from corerl.feedback.client import ChatClient
 from corerl.feedback.teachers import ScriptedTeacher, SimulatedVLM, VideoVLMTeacher, true_label
+from corerl.interface import BufferView
 from corerl.rollouts import collect
 from corerl.segments import UniformSampler, valid_starts
 from corerl.tasks import make_task
@@ -93,9 +94,9 @@ def test_scripted_teacher_rules():
 
 def test_uniform_sampler_stays_inside_episodes():
     buffer = collect("metaworld/drawer-open", 3, seed=0, episode_length=40)
-    starts = valid_starts(buffer, 20)
+    starts = valid_starts(BufferView(buffer), 20)
     assert len(starts) == 3 * 21
-    pairs = UniformSampler(20, np.random.default_rng(0)).sample(buffer, 30)
+    pairs = UniformSampler(20, np.random.default_rng(0)).sample(BufferView(buffer), 30)
     for pair in pairs:
         for s in (pair.first, pair.second):
             assert len(s) == 20 and (buffer.episode[s.start : s.start + 20] == s.episode).all()
@@ -111,7 +112,7 @@ LABEL = (
 @pytest.fixture(scope="module")
 def vlm_setup():
     buffer = collect("metaworld/sweep-into", 1, seed=0, sim_states=True, episode_length=60)
-    pairs = UniformSampler(20, np.random.default_rng(0)).sample(buffer, 3)
+    pairs = UniformSampler(20, np.random.default_rng(0)).sample(BufferView(buffer), 3)
     task = make_task("metaworld/sweep-into", 0)
     image = np.zeros((300, 300, 3), np.uint8)
     return pairs, task, image

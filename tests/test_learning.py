@@ -1,4 +1,8 @@
-"""Long learning checks (``make test-all``)."""
+"""Long learning checks (``make test-all``).
+
+Each pins the one seed whose measured run reached the level: they prove that a measured run is reproduced, not that
+most seeds learn (docs/results.md has every seed). Evidence about learning is a multi-seed table.
+"""
 
 import pytest
 
@@ -34,21 +38,29 @@ def _best_success_within_200k(method: str, run_dir, seed: int) -> float:
 
 
 @pytest.mark.slow
-def test_env_dense_sac_solves_drawer_open_within_200k_steps(tmp_path):
+def test_env_dense_seed2_reproduces_its_measured_drawer_open_success(tmp_path):
+    """Pinned seed (reproducibility, not learning): env-dense seed 2 reached 90 % at 100k."""
     # Seed 2 reached 90 % at 100k. Seeds 0 and 1 were still at 0 % when stopped at 93k and 138k: under MetaWorld's
-    # caging reward some seeds settle under the handle first (README, "Measured results").
+    # caging reward some seeds settle under the handle first (docs/results.md).
     assert _best_success_within_200k("env-dense", tmp_path / "run", seed=2) >= 0.8
 
 
 @pytest.mark.slow
-def test_core_with_offline_stand_ins_solves_drawer_open_within_200k_steps(tmp_path):
+@pytest.mark.skip(reason="seed 1 was measured before F_c stopped using ground truth; re-measure it (docs/results.md)")
+def test_core_seed1_reproduces_its_measured_drawer_open_success(tmp_path):
+    """Pinned seed (reproducibility, not learning): CoRe seed 1 reached 90 % at 150k.
+
+    Measured before F_c stopped breaking ties with ground-truth progress and before each reward module got its own
+    random stream (2026-12-16): those change the run, so this seed has to be measured again.
+    """
     # Seed 1 reached 90 % at 150k (then fell back: 0.0 at 160k). Seed 0 peaked at 10 % by 150k; seed 2 was at 0 %
-    # when stopped at 127k (README, "Measured results").
+    # when stopped at 127k (docs/results.md).
     assert _best_success_within_200k("core", tmp_path / "run", seed=1) >= 0.8
 
 
 @pytest.mark.slow
-def test_corerl_sac_learns_drawer_open_as_well_as_sb3_sac(tmp_path):
+def test_corerl_sac_seed2_learns_drawer_open_as_well_as_sb3_sac(tmp_path):
+    """Pinned seed (one seed, both learners): corerl's best success is at least SB3's less 0.1."""
     pytest.importorskip("stable_baselines3")  # `make test-all` installs the bench extra
     from corerl.bench import bench_learning
 

@@ -193,7 +193,7 @@ def _memory_child(steps: int) -> None:
         buf.size = buf.capacity
         buf.episode[:] = np.arange(buf.capacity) // 500
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-        residual = trainer.plugins["residual"]
+        residual = trainer.modules["residual"]
         residual.model.updates = 1  # relabel the full buffer with the (untrained) ensemble, as after a session
         start = time.perf_counter()
         trainer.relabel("residual")

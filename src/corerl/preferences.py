@@ -1,8 +1,10 @@
 """The preference store D: every label (sigma^0, sigma^1, y, W^0, W^1, source, query id), persisted as it arrives.
 
 sqlite in the run folder; a row is committed before the label is used, so a killed run loses none and a resumed
-run finds them by query id instead of asking again. Incomparable labels (y = 0.5) are stored too: F_p and the
-statistics use them, residual-reward training skips them.
+run finds them by query id instead of asking again. A query session's labels are committed in one transaction
+together with the session's record (the labeler's state after it answered), so that a resumed run replaying the
+session restores that state instead of asking again: its later labels are then the same as an unbroken run's.
+Incomparable labels (y = 0.5) are stored too: F_p and the statistics use them, residual-reward training skips them.
 """
 
 from __future__ import annotations
@@ -10,10 +12,13 @@ from __future__ import annotations
 import io
 import json
 import sqlite3
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from corerl import checkpoint
 from corerl.types import Preference, Segment, SegmentPair
 
 
@@ -21,11 +26,10 @@ def _pack(segment: Segment) -> bytes:
     arrays = {
         "obs": segment.obs,
         "action": segment.action,
-        "progress": segment.progress,
         "env_reward": segment.env_reward,
         "meta": np.array([segment.start, segment.episode]),
     }
-    for name in ("frames", "sim_states", "episode_state"):
+    for name in ("progress", "frames", "sim_states", "episode_state"):
         value = getattr(segment, name)
         if value is not None:
             arrays[name] = value
@@ -42,7 +46,7 @@ def _unpack(blob: bytes) -> Segment:
             episode,
             data["obs"],
             data["action"],
-            data["progress"],
+            data.get("progress", None),
             data["env_reward"],
             data.get("frames", None),
             data.get("sim_states", None),
@@ -69,7 +73,30 @@ class _Store:
             f"CREATE TABLE IF NOT EXISTS {self.table} (seq INTEGER PRIMARY KEY AUTOINCREMENT, query_id TEXT UNIQUE, "
             f"{self.columns}, step INTEGER)"
         )
+        self._db.execute("CREATE TABLE IF NOT EXISTS sessions (key TEXT PRIMARY KEY, step INTEGER, state BLOB)")
         self._cache: list | None = None
+
+    @contextmanager
+    def _transaction(self):
+        self._db.execute("BEGIN")
+        try:
+            yield
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    def _add_session(self, key: str, step: int, state: dict) -> None:
+        blob = io.BytesIO()
+        torch.save(checkpoint.encode(state), blob)
+        self._db.execute("INSERT INTO sessions (key, step, state) VALUES (?,?,?)", (key, step, blob.getvalue()))
+
+    def session(self, key: str) -> dict | None:
+        """The record of the query session ``key`` (what its module saved with the labels), or None."""
+        row = self._db.execute("SELECT state FROM sessions WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            return None
+        return checkpoint.decode(torch.load(io.BytesIO(row[0]), weights_only=True))
 
     def __len__(self) -> int:
         return self._db.execute(f"SELECT COUNT(*) FROM {self.table}").fetchone()[0]
@@ -94,6 +121,18 @@ class PreferenceStore(_Store):
 
     def add(self, pair: SegmentPair, preference: Preference, step: int = 0) -> None:
         """Persist one label (committed before this returns)."""
+        self._insert(pair, preference, step)
+
+    def add_session(self, key: str, labels: list[tuple[SegmentPair, Preference]], step: int, state: dict) -> None:
+        """Persist a query session's labels and its record ``state`` in one transaction (all or nothing)."""
+        with self._transaction():
+            for pair, preference in labels:
+                self._insert(pair, preference, step, cache=False)
+            self._add_session(key, step, state)
+        if self._cache is not None:
+            self._cache += [(pair, preference, step) for pair, preference in labels]
+
+    def _insert(self, pair: SegmentPair, preference: Preference, step: int, cache: bool = True) -> None:
         w0 = None if preference.w0 is None else np.asarray(preference.w0, np.float64).tobytes()
         w1 = None if preference.w1 is None else np.asarray(preference.w1, np.float64).tobytes()
         self._db.execute(
@@ -110,7 +149,7 @@ class PreferenceStore(_Store):
                 step,
             ),
         )
-        if self._cache is not None:
+        if cache and self._cache is not None:
             self._cache.append((pair, preference, step))
 
     def get(self, query_id: str) -> Preference | None:
@@ -171,12 +210,24 @@ class RatingStore(_Store):
 
     def add(self, query_id: str, segment: Segment, rating: int, source: str, step: int = 0) -> None:
         """Persist one rating (committed before this returns)."""
+        self._insert(query_id, segment, rating, source, step)
+        if self._cache is not None:
+            self._cache.append((segment, int(rating), step))
+
+    def add_session(self, key: str, ratings: list[tuple[str, Segment, int, str]], step: int, state: dict) -> None:
+        """Persist a rating session's ``(query_id, segment, rating, source)`` and its record in one transaction."""
+        with self._transaction():
+            for query_id, segment, rating, source in ratings:
+                self._insert(query_id, segment, rating, source, step)
+            self._add_session(key, step, state)
+        if self._cache is not None:
+            self._cache += [(segment, int(rating), step) for _, segment, rating, _ in ratings]
+
+    def _insert(self, query_id: str, segment: Segment, rating: int, source: str, step: int) -> None:
         self._db.execute(
             "INSERT INTO ratings (query_id, rating, source, segment, step) VALUES (?,?,?,?,?)",
             (query_id, int(rating), source, _pack(segment), step),
         )
-        if self._cache is not None:
-            self._cache.append((segment, int(rating), step))
 
     def items(self, upto: int | None = None) -> list[tuple[Segment, int]]:
         """``(segment, rating)`` in arrival order; ``upto`` as :meth:`PreferenceStore.items`."""

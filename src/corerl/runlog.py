@@ -87,13 +87,20 @@ class RunLog:
 class ProgressBar:
     """tqdm bar with steps/s and ETA, and the latest evaluation success in its postfix."""
 
-    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+    def __init__(self, total: int, initial: int, enabled: bool, label: str | None = None) -> None:
         self._bar = None
         if enabled:
             from tqdm import tqdm
 
             self._bar = tqdm(
-                total=total, initial=initial, unit="step", dynamic_ncols=True, file=sys.stderr, smoothing=0.05
+                total=total,
+                initial=initial,
+                unit="step",
+                desc=label,
+                dynamic_ncols=True,
+                file=sys.stderr,
+                smoothing=0.05,
+                leave=label == "train",
             )
         self._pending = 0
 

@@ -7,35 +7,38 @@ from typing import Protocol
 
 import numpy as np
 
-from corerl.rl.buffer import ReplayBuffer
+from corerl.interface import BufferView
 from corerl.types import Segment, SegmentPair
 
 
-def valid_starts(buffer: ReplayBuffer, length: int) -> np.ndarray:
+def valid_starts(buffer: BufferView, length: int) -> np.ndarray:
     """Buffer indices where a ``length``-step segment of one episode starts (never across the ring's seam)."""
     n = buffer.size
     if n < length:
         return np.empty(0, dtype=np.int64)
-    episode = buffer.episode[:n]
+    episode = buffer.episode
     starts = np.arange(n - length + 1)
     ok = episode[starts] == episode[starts + length - 1]
     # episode ids grow, so equal ids at both ends mean the steps in between are that episode's (no seam inside)
     return starts[ok]
 
 
-def segment_at(buffer: ReplayBuffer, start: int, length: int) -> Segment:
-    """Copy the segment ``[start, start + length)`` out of the buffer (next-state observations, as rewards use)."""
+def segment_at(buffer: BufferView, start: int, length: int) -> Segment:
+    """Copy the segment ``[start, start + length)`` out of the buffer (next-state observations, as rewards use).
+
+    Its ``progress`` is None: only :mod:`corerl.truth` fills it in, for offline teachers and analyses.
+    """
     idx = slice(start, start + length)
     episode = int(buffer.episode[start])
     return Segment(
         start=start,
         episode=episode,
-        obs=buffer.next_obs[idx].cpu().numpy().copy(),
-        action=buffer.action[idx].cpu().numpy().copy(),
-        progress=buffer.progress[idx].astype(np.float64),
-        env_reward=buffer.rewards[idx, buffer.reward_index("env_dense")].cpu().numpy().astype(np.float64),
-        frames=None if buffer.frames is None else buffer.frames[idx].cpu().numpy().copy(),
-        sim_states=None if buffer.sim_states is None else buffer.sim_states[idx].copy(),
+        obs=buffer.next_obs(idx).cpu().numpy(),
+        action=buffer.action(idx).cpu().numpy(),
+        progress=None,
+        env_reward=buffer.rewards(idx, "env_dense").cpu().numpy().astype(np.float64),
+        frames=buffer.frames(idx).cpu().numpy() if buffer.has_frames else None,
+        sim_states=buffer.sim_states(idx) if buffer.has_sim_states else None,
         episode_state=buffer.episode_states.get(episode),
     )
 
@@ -43,7 +46,7 @@ def segment_at(buffer: ReplayBuffer, start: int, length: int) -> Segment:
 class QuerySampler(Protocol):
     """Chooses which segment pairs to ask a teacher about (uniform now; disagreement/entropy plug in here)."""
 
-    def sample(self, buffer: ReplayBuffer, count: int) -> list[SegmentPair]: ...
+    def sample(self, buffer: BufferView, count: int) -> list[SegmentPair]: ...
 
 
 class UniformSampler:
@@ -58,7 +61,7 @@ class UniformSampler:
         self.length = length
         self.rng = rng
 
-    def sample(self, buffer: ReplayBuffer, count: int) -> list[SegmentPair]:
+    def sample(self, buffer: BufferView, count: int) -> list[SegmentPair]:
         """``count`` pairs of distinct segments with fresh query ids."""
         starts = valid_starts(buffer, self.length)
         if len(starts) < 2:
@@ -75,7 +78,7 @@ class UniformSampler:
             )
         return pairs
 
-    def sample_segments(self, buffer: ReplayBuffer, count: int) -> list[tuple[Segment, str]]:
+    def sample_segments(self, buffer: BufferView, count: int) -> list[tuple[Segment, str]]:
         """``count`` single segments with fresh query ids (for absolute ratings)."""
         starts = valid_starts(buffer, self.length)
         if len(starts) == 0:

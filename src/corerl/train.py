@@ -1,36 +1,48 @@
-"""The training loop of Algorithm 1: collect, update SAC, run the method's hooks, evaluate, log, checkpoint."""
+"""The training loop of Algorithm 1: collect, flush pending rewards, update SAC, scheduled events, episode end.
+
+The loop names no reward module: it calls the sources and events of the method's modules through
+:mod:`corerl.interface`, relabels on their request and checkpoints each of them (``docs/checkpoint.md``).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-import os
+import shutil
 import time
-from dataclasses import asdict
+import zlib
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from corerl import checkpoint
 from corerl.config import TrainConfig, from_dict, to_json
-from corerl.errors import CheckpointError
+from corerl.errors import CheckpointError, ConfigError
+from corerl.interface import BeforeTraining, BufferView, CandidateRun, RewardModule, RunContext, RunInfo
 from corerl.methods import Method, get_method
+from corerl.preferences import PreferenceStore
 from corerl.rl.buffer import ReplayBuffer
 from corerl.rl.sac import SAC
-from corerl.runlog import ProgressBar, RunLog
+from corerl.runlog import COLUMNS, ProgressBar, RunLog
 from corerl.tasks import make_task, task_spec
+from corerl.tasks.base import StepResult
+from corerl.truth import CandidateTruth, GroundTruth, with_truth
 
 CHECKPOINT = "checkpoints/latest.pt"
 EVAL_SEED_OFFSET = 1_000_003  # evaluation envs are seeded seed + this (SB3 reference learner too)
 
 
 class Trainer:
-    """Owns one run: its task instances, SAC, replay buffer, method hooks and run folder.
+    """Owns one run: its task instances, SAC, replay buffer, the method's reward modules and the run folder.
 
     Args:
         config: Resolved configuration.
         run_dir: Run folder (created; must not hold another run unless resuming).
         resume: Continue from ``run_dir``'s checkpoint.
+        method: The method to run (default: the registry's ``config.method``).
     """
 
     def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False, method: Method | None = None):
@@ -63,40 +75,72 @@ class Trainer:
         self.reward_weights = torch.tensor(
             [self.method.reward_weights.get(name, 0.0) for name in reward_names], device=self.device
         )
-        self.reward_sources: dict = {}  # component -> fn(indices) -> rewards, for new transitions and relabels
-        self.plugins: dict = {}  # reward modules etc.: state_dict/load_state_dict/summary, optional before_training
-        self.batch_reward = None  # optional fn(batch, step) -> reward [B] or None, replacing the stored reward
-        self._render_task = None
+        self.truth = GroundTruth(self.buffer)  # offline teachers and logs only; modules never see it
+        self.step, self.episode, self.wall_s = 0, 0, 0.0
+        self.eval_history: list[tuple[int, float, float]] = []
+        self.eval_progress: list[float] = []  # mean ground-truth progress at the end of each evaluation's episodes
+        self.last_eval_progress = 0.0
         self.success_history: list[bool] = []
+        self.critic_resets = 0
         self.initialized = False
+        self._relabels: list[str] = []
+        self._critic_resets: list[int] = []
+        self._preferences: PreferenceStore | None = None
+        self._render_task = None
+        self._clock = time.perf_counter()
+        self.bar_label = "train"
+        saved = checkpoint.load(self.run_dir / CHECKPOINT, self.device) if resume else None
         if not resume:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             if (self.run_dir / CHECKPOINT).exists():
                 raise CheckpointError(f"{self.run_dir} already holds a run; use --resume or another --out")
-        self.hooks = self.method.build_hooks(self)
-        self.step = 0
-        self.episode = 0
-        self.eval_history: list[tuple[int, float, float]] = []
-        self.wall_s = 0.0
-        self.last_eval_progress = 0.0
-        self.eval_progress: list[float] = []  # mean ground-truth progress at the end of each evaluation's episodes
-        if resume:
-            self._load_checkpoint()
+        self.modules = self._build_modules()  # modules log from their events on, never while being built
+        self.sources = {comp: fn for module in self.modules.values() for comp, fn in module.sources().items()}
+        self.batch_transforms = [m.batch_transform for m in self.modules.values() if m.batch_transform is not None]
+        self.events = [(m, e) for m in self.modules.values() for e in m.schedule()]
+        if saved is not None:
+            self._restore(saved)
         else:
             (self.run_dir / "config.json").write_text(to_json(config))
-        self.log = RunLog(self.run_dir, config.tensorboard, resume_step=self.step if resume else None)
+        self.log = RunLog(self.run_dir, config.tensorboard, resume_step=saved["step"] if saved else None)
 
-    @property
-    def render_task(self):
-        """A task instance used only to re-render saved states at full size (VLM queries)."""
+    def _build_modules(self) -> dict[str, RewardModule]:
+        modules: dict[str, RewardModule] = {}
+        for module in self.method.build(_Setup(self)):
+            if module.name in modules:
+                raise ConfigError(f"method {self.method.name} has two reward modules named {module.name!r}")
+            unknown = set(module.sources()) - set(self.buffer.reward_names)
+            if unknown:
+                raise ConfigError(f"module {module.name} fills {sorted(unknown)}, not a reward of {self.method.name}")
+            modules[module.name] = module
+        return modules
+
+    # -- what a module's context asks of the run (corerl.interface.RunHooks) --------------------------------------
+    def context(self, name: str, config) -> RunContext:
+        """The context of reward module ``name``: its own config section and random stream, no ground truth."""
+        info = RunInfo(
+            self.config.seed,
+            self.config.steps,
+            self.config.random_steps,
+            self.config.frame_size,
+            self.config.video_size,
+            self.device,
+            self.config.sac.batch_size,
+        )
+        stream = np.random.default_rng([self.config.seed, zlib.crc32(name.encode())])
+        return RunContext(name, config, info, self.spec, BufferView(self.buffer), self.run_dir, stream, self)
+
+    def preferences(self) -> PreferenceStore:
+        """The run's preference store, shared by its modules."""
+        if self._preferences is None:
+            self._preferences = PreferenceStore(self.run_dir / "preferences.sqlite")
+        return self._preferences
+
+    def renderer(self):
+        """A task instance used only to re-render saved states at full size (VLM queries, CLIP frames)."""
         if self._render_task is None:
             self._render_task = make_task(self.config.task, self.config.seed + 2 * EVAL_SEED_OFFSET)
         return self._render_task
-
-    def relabel(self, name: str) -> None:
-        """Recompute reward component ``name`` over the whole buffer from its registered source."""
-        source = self.reward_sources[name]
-        self.buffer.relabel(name, lambda idx: torch.as_tensor(source(idx.cpu().numpy()), device=self.device))
 
     def recent_indices(self, episodes: int) -> np.ndarray:
         """Buffer indices of the last ``episodes`` training episodes."""
@@ -108,137 +152,230 @@ class Trainer:
         recent = self.success_history[-episodes:]
         return float(np.mean(recent)) if recent else 0.0
 
-    # -- the loop ------------------------------------------------------------------------------------------------
+    def log_scalars(self, step: int, values: dict[str, float]) -> None:
+        """A module's metrics, to TensorBoard."""
+        self.log.scalars(step, values)
+
+    def request_relabel(self, component: str) -> None:
+        """Relabel ``component`` once the current event returns."""
+        self._relabels.append(component)
+
+    def request_critic_reset(self, updates: int) -> None:
+        """Reset SAC's critics once the current event returns, then ``updates`` gradient steps."""
+        self._critic_resets.append(updates)
+
+    def checkpoint(self) -> None:
+        """A module's checkpoint request inside an event (the initial search's progress): saved now."""
+        if not self.initialized:  # the time of the search so far (the loop's time is counted at episode ends)
+            self._tick()
+        self.save_checkpoint()
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        self.wall_s += now - self._clock
+        self._clock = now
+
+    def train_candidate(
+        self, build, component: str, steps: int, eval_episodes: int, index: int, folder: Path
+    ) -> CandidateRun:
+        """A fresh SAC trained ``steps`` steps on ``component`` from the module ``build(child_context)`` (F_c)."""
+        cfg = self.config
+        child_config = dataclasses.replace(
+            cfg,
+            steps=steps,
+            random_steps=min(cfg.random_steps, steps // 2),
+            eval_every=steps,
+            checkpoint_every=steps,
+            eval_episodes=eval_episodes,
+            video=False,
+            tensorboard=False,
+            seed=cfg.seed * 1000 + index,
+        )
+        probe = Method(
+            "candidate", "", "F_c candidate", {component: 1.0}, build=lambda s: [build(s.context(component, None))]
+        )
+        shutil.rmtree(folder, ignore_errors=True)  # a training a killed run left unfinished starts again
+        child = Trainer(child_config, folder, method=probe)
+        child.bar_label = f"F_c candidate {index}"
+        summary = child.run()
+        size = child.buffer.size
+        best = float(child.truth_progress().max()) if size else 0.0
+        self.truth.record_candidate(str(folder), CandidateTruth(child.last_eval_progress, best))
+
+        def write_video(path: Path, size: int) -> Path:
+            from corerl.video import write_mp4
+
+            child.evaluate(1, video_size=size)
+            return write_mp4(path, child.last_video, fps=30)
+
+        return CandidateRun(
+            folder, float(summary["final_eval_success"]), BufferView(child.buffer), child.recent_indices, write_video
+        )
+
+    def truth_progress(self) -> np.ndarray:
+        """Ground-truth progress of every stored transition (for logs and analyses)."""
+        return self.buffer.progress[: self.buffer.size]
+
+    def relabel(self, component: str) -> None:
+        """Recompute reward ``component`` over the whole buffer from its module's source."""
+        source = self.sources[component]
+        self.buffer.relabel(component, lambda idx: torch.as_tensor(source(idx.cpu().numpy()), device=self.device))
+
+    def _apply_requests(self) -> None:
+        for component in dict.fromkeys(self._relabels):
+            self.relabel(component)
+        for updates in self._critic_resets:
+            self.sac.reset_critic(self.config.seed + 61 + self.critic_resets)
+            for _ in range(updates):
+                self.sac.update(self.buffer.sample(self.config.sac.batch_size, self.reward_weights))
+            self.critic_resets += 1
+        self._relabels.clear()
+        self._critic_resets.clear()
+
+    # -- Algorithm 1 ---------------------------------------------------------------------------------------------
     def run(self, until: int | None = None) -> dict:
-        """Train up to ``until`` (default: ``config.steps``) steps; returns the summary when the run is complete."""
+        """Train up to ``until`` (default: ``config.steps``) steps; returns the summary when the run is complete.
+
+        A stop inside an episode runs on to the episode's end, where checkpoints are taken.
+        """
         cfg = self.config
         stop = cfg.steps if until is None else min(until, cfg.steps)
-        bar = ProgressBar(cfg.steps, self.step, cfg.progress_bar and stop > self.step)
-        metrics: dict[str, torch.Tensor] = {}
-        updates_since_row = 0
-        row_clock, row_step = time.perf_counter(), self.step
-        next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every
-        next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-        obs = None
-        pending = 0  # newest transitions whose method reward components are not computed yet (never sampled)
+        bar = ProgressBar(cfg.steps, self.step, cfg.progress_bar and stop > self.step, self.bar_label)
         if not self.initialized:
-            start = time.perf_counter()
-            for plugin in list(self.plugins.values()):
-                if hasattr(plugin, "before_training"):
-                    plugin.before_training()
-            self.initialized = True
-            self.wall_s += time.perf_counter() - start  # the initial formal-reward search is part of the run's cost
-            row_clock = time.perf_counter()
-        sources = [(self.buffer.reward_index(k), fn) for k, fn in self.reward_sources.items()]
-        columns = {
-            name: self.buffer.reward_index(name) for name in ("formal", "residual") if name in self.buffer.reward_names
-        }
+            self._before_training()
+            self.save_checkpoint()  # a run killed before its first periodic checkpoint resumes from here
+        self._window = _Window(self.step)
+        episode = None
         try:
-            # a stop inside an episode runs on to the episode's end, where checkpoints are taken
-            while (self.step < stop or obs is not None) and self.step < cfg.steps:
-                if obs is None:
-                    obs = self.task.reset()
-                    if self.buffer.sim_states is not None:
-                        self.buffer.add_episode_state(self.episode, self.task.episode_state())
-                    ep_return, ep_success, ep_progress = 0.0, False, 0.0
-                    ep_parts = dict.fromkeys(columns, 0.0)
-                if self.step < cfg.random_steps:
-                    action = self.rng.uniform(-1.0, 1.0, self.spec.action_dim).astype(np.float32)
-                else:
-                    action = self.sac.act(torch.as_tensor(obs, device=self.device)).cpu().numpy()
-                result = self.task.step(action)
-                frame = self.task.render(cfg.frame_size) if self.buffer.frames is not None else None
-                sim = self.task.sim_state() if self.buffer.sim_states is not None else None
-                rewards = self._transition_rewards(result.rewards)
-                self.buffer.add(
-                    obs,
-                    action,
-                    result.observation,
-                    result.terminated,
-                    rewards,
-                    self.episode,
-                    frame,
-                    sim,
-                    result.progress,
-                )
-                pending += 1
-                episode_ends = result.terminated or result.truncated or self.step + 1 >= cfg.steps
-                hook_due = any(h.due(self.step + 1) for h in self.hooks)
-                must_flush = pending >= self.buffer.size and self.step + 1 > cfg.random_steps  # nothing else to sample
-                if pending and (pending >= cfg.reward_batch or episode_ends or hook_due or not sources or must_flush):
-                    if sources:  # formal/residual of the new transitions from the current models, in one batch
-                        idx = (self.buffer.pos - pending + np.arange(pending)) % self.buffer.capacity
-                        for col, fn in sources:
-                            values = torch.as_tensor(fn(idx), dtype=torch.float32, device=self.device)
-                            self.buffer.rewards[torch.as_tensor(idx, device=self.device), col] = values
-                        for name, col in columns.items():
-                            ep_parts[name] += float(self.buffer.rewards[idx, col].sum())
-                    pending = 0
-                ep_return += result.rewards["env_dense"]
-                ep_success |= result.success
-                ep_progress = result.progress
-                obs = result.observation
+            while (self.step < stop or episode is not None) and self.step < cfg.steps:
+                episode = episode or self._start_episode()
+                result = self._collect(episode)
+                self._flush_rewards(episode, done=result.terminated or result.truncated)
                 self.step += 1
                 bar.advance()
-
                 if self.step > cfg.random_steps:
-                    batch = self.buffer.sample(cfg.sac.batch_size, self.reward_weights, exclude_newest=pending)
-                    if self.batch_reward is not None:  # e.g. PEBBLE's entropy reward while pre-training
-                        replaced = self.batch_reward(batch, self.step)
-                        if replaced is not None:
-                            batch = batch._replace(reward=replaced)
-                    out = self.sac.update(batch)
-                    for key, value in out.items():
-                        metrics[key] = metrics[key] + value if key in metrics else value
-                    updates_since_row += 1
-                for hook in self.hooks:
-                    if hook.due(self.step):
-                        self.log.scalars(
-                            self.step, {f"{hook.name}/{k}": v for k, v in hook.run(self, self.step).items()}
-                        )
-
+                    self._update(episode)
+                self._scheduled_events()
                 if result.terminated or result.truncated or self.step >= cfg.steps:
-                    obs = None
-                    self.episode += 1
-                    self.success_history.append(bool(ep_success))
-                    now = time.perf_counter()
-                    row = {
-                        "step": self.step,
-                        "episode": self.episode,
-                        "return": round(ep_return, 4),
-                        "success": int(ep_success),
-                        "progress": round(ep_progress, 4),
-                        **{f"{k}_return": round(v, 4) for k, v in ep_parts.items()},
-                    }
-                    if "feedback" in self.plugins:
-                        row["labels"] = len(self.plugins["feedback"].store)
-                    if updates_since_row:  # the one host sync per episode
-                        row.update({k: round(float(v) / updates_since_row, 6) for k, v in metrics.items()})
-                    metrics, updates_since_row = {}, 0
-                    if self.step >= next_eval or self.step >= cfg.steps:
-                        success, ret = self.evaluate(cfg.eval_episodes)
-                        self.eval_history.append((self.step, success, ret))
-                        self.eval_progress.append(self.last_eval_progress)
-                        row.update(eval_success=success, eval_return=round(ret, 4))
-                        bar.show(success=f"{success:.2f}")
-                        next_eval = (self.step // cfg.eval_every + 1) * cfg.eval_every
-                    self.wall_s += now - row_clock
-                    row["steps_per_s"] = round((self.step - row_step) / max(now - row_clock, 1e-9), 1)
-                    row["wall_s"] = round(self.wall_s, 1)
-                    self.log.row(row)
-                    row_clock, row_step = time.perf_counter(), self.step
-                    if self.step >= next_checkpoint or self.step >= stop:
-                        self.save_checkpoint()
-                        next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                    self._end_episode(episode, bar, stop)
+                    episode = None
         finally:
             bar.close()
-        if self.step >= cfg.steps:
-            return self.finish()
-        return {}
+        return self.finish() if self.step >= cfg.steps else {}
 
-    def _transition_rewards(self, env_rewards: dict[str, float]) -> dict[str, float]:
-        # components produced by hooks (formal, residual) start at 0 and are relabelled by their hooks
-        return {name: env_rewards.get(name, 0.0) for name in self.buffer.reward_names}
+    def _before_training(self) -> None:
+        """The events before the first step (the initial formal-reward search): part of the run's cost."""
+        self._clock = time.perf_counter()
+        for module, event in self.events:
+            if isinstance(event, BeforeTraining):
+                module.on_event(event)
+                self._apply_requests()
+        self.initialized = True
+        self._tick()
+
+    def _start_episode(self) -> _Episode:
+        obs = self.task.reset()
+        if self.buffer.sim_states is not None:
+            self.buffer.add_episode_state(self.episode, self.task.episode_state())
+        return _Episode(obs, dict.fromkeys([c for c in self.sources if f"{c}_return" in COLUMNS], 0.0))
+
+    def _collect(self, episode: _Episode) -> StepResult:
+        """One env step with the current policy (uniform actions during the random steps), stored in the buffer."""
+        cfg = self.config
+        if self.step < cfg.random_steps:
+            action = self.rng.uniform(-1.0, 1.0, self.spec.action_dim).astype(np.float32)
+        else:
+            action = self.sac.act(torch.as_tensor(episode.obs, device=self.device)).cpu().numpy()
+        result = self.task.step(action)
+        frame = self.task.render(cfg.frame_size) if self.buffer.frames is not None else None
+        sim = self.task.sim_state() if self.buffer.sim_states is not None else None
+        # module components start at 0 and are filled by the pending-reward flush
+        rewards = {name: result.rewards.get(name, 0.0) for name in self.buffer.reward_names}
+        self.buffer.add(
+            episode.obs,
+            action,
+            result.observation,
+            result.terminated,
+            rewards,
+            self.episode,
+            frame,
+            sim,
+            result.progress,
+        )
+        episode.pending += 1
+        episode.ret += result.rewards["env_dense"]
+        episode.success |= result.success
+        episode.progress = result.progress
+        episode.obs = result.observation
+        return result
+
+    def _flush_rewards(self, episode: _Episode, done: bool) -> None:
+        """Fill the module components of the pending transitions in one batch when a batch is full, the episode
+        ends, an event is due next, or nothing else could be sampled (pending transitions are never sampled)."""
+        cfg, n = self.config, episode.pending
+        if not self.sources:  # nothing to compute: every stored transition can be sampled at once
+            episode.pending = 0
+            return
+        event_due = any(e.due(self.step + 1) for _, e in self.events)
+        starving = n >= self.buffer.size and self.step + 1 > cfg.random_steps
+        if not n or not (n >= cfg.reward_batch or done or self.step + 1 >= cfg.steps or event_due or starving):
+            return
+        idx = (self.buffer.pos - n + np.arange(n)) % self.buffer.capacity
+        rows = torch.as_tensor(idx, device=self.device)
+        for component, source in self.sources.items():
+            col = self.buffer.reward_index(component)
+            self.buffer.rewards[rows, col] = torch.as_tensor(source(idx), dtype=torch.float32, device=self.device)
+            if component in episode.parts:
+                episode.parts[component] += float(self.buffer.rewards[rows, col].sum())
+        episode.pending = 0
+
+    def _update(self, episode: _Episode) -> None:
+        """One SAC update on a minibatch (never of pending transitions), through the batch-reward transforms."""
+        batch = self.buffer.sample(self.config.sac.batch_size, self.reward_weights, exclude_newest=episode.pending)
+        for transform in self.batch_transforms:  # e.g. PEBBLE's state entropy while pre-training
+            replaced = transform(batch, self.step)
+            if replaced is not None:
+                batch = batch._replace(reward=replaced)
+        self._window.add(self.sac.update(batch))
+
+    def _scheduled_events(self) -> None:
+        for module, event in self.events:
+            if event.due(self.step):
+                metrics = module.on_event(event)
+                self._apply_requests()
+                self.log.scalars(self.step, {f"{module.name}/{k}": v for k, v in metrics.items()})
+
+    def _end_episode(self, episode: _Episode, bar: ProgressBar, stop: int) -> None:
+        """Log the episode's row (with an evaluation every ``eval_every`` steps) and checkpoint when due."""
+        cfg = self.config
+        self.episode += 1
+        self.success_history.append(bool(episode.success))
+        row = {
+            "step": self.step,
+            "episode": self.episode,
+            "return": round(episode.ret, 4),
+            "success": int(episode.success),
+            "progress": round(episode.progress, 4),
+            **{f"{k}_return": round(v, 4) for k, v in episode.parts.items()},
+        }
+        for module in self.modules.values():
+            row.update(module.row())
+        row.update(self._window.means())  # the one host sync per episode
+        if self.step // cfg.eval_every > self._window.start // cfg.eval_every or self.step >= cfg.steps:
+            success, ret = self.evaluate(cfg.eval_episodes)
+            self.eval_history.append((self.step, success, ret))
+            self.eval_progress.append(self.last_eval_progress)
+            row.update(eval_success=success, eval_return=round(ret, 4))
+            bar.show(success=f"{success:.2f}")
+        now = time.perf_counter()
+        self.wall_s += now - self._window.clock
+        row["steps_per_s"] = round((self.step - self._window.start) / max(now - self._window.clock, 1e-9), 1)
+        row["wall_s"] = round(self.wall_s, 1)
+        self.log.row(row)
+        checkpoint_due = self.step // cfg.checkpoint_every > self._window.start // cfg.checkpoint_every
+        self._window = _Window(self.step)
+        if checkpoint_due or self.step >= stop:
+            self.save_checkpoint()
 
     # -- evaluation --------------------------------------------------------------------------------------------
     def evaluate(self, episodes: int, video_size: int | None = None) -> tuple[float, float]:
@@ -267,12 +404,11 @@ class Trainer:
     # -- end of run ------------------------------------------------------------------------------------------------
     def finish(self) -> dict:
         """Write the video and ``summary.json``; returns the summary."""
-        cfg = self.config
         video = None
-        if cfg.video:
+        if self.config.video:
             from corerl.video import write_mp4
 
-            self.evaluate(1, video_size=cfg.video_size)
+            self.evaluate(1, video_size=self.config.video_size)
             video = write_mp4(self.run_dir / "videos" / "final.mp4", self.last_video, fps=30)
         summary = build_summary(self, video)
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -282,52 +418,113 @@ class Trainer:
     # -- checkpoints -------------------------------------------------------------------------------------------
     def save_checkpoint(self) -> None:
         """Atomically write everything needed to continue this run exactly (called at episode ends)."""
-        path = self.run_dir / CHECKPOINT
-        path.parent.mkdir(parents=True, exist_ok=True)
-        state = {
-            "step": self.step,
-            "episode": self.episode,
-            "wall_s": self.wall_s,
-            "eval_history": self.eval_history,
-            "sac": self.sac.state_dict(),
-            "buffer": self.buffer.state_dict(),
-            "rng": self.rng.bit_generator.state,
-            "generator": self.generator.get_state(),
-            "task": self.task.state_dict(),
-            "eval_task": self.eval_task.state_dict(),
-            "config": asdict(self.config),
-            "plugins": {name: plugin.state_dict() for name, plugin in self.plugins.items()},
-            "initialized": self.initialized,
-            "success_history": self.success_history,
-            "eval_progress": self.eval_progress,
-        }
-        tmp = path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, path)
+        checkpoint.save(
+            self.run_dir / CHECKPOINT,
+            {
+                "step": self.step,
+                "episode": self.episode,
+                "wall_s": self.wall_s,
+                "initialized": self.initialized,
+                "eval_history": [list(e) for e in self.eval_history],
+                "eval_progress": self.eval_progress,
+                "success_history": self.success_history,
+                "critic_resets": self.critic_resets,
+                "rng": self.rng.bit_generator.state,
+                "generator": self.generator.get_state(),
+                "config": asdict(self.config),
+                "sac": self.sac.state_dict(),
+                "buffer": self.buffer.state_dict(),
+                "task": self.task.state_dict(),
+                "eval_task": self.eval_task.state_dict(),
+                "modules": {name: module.state_dict() for name, module in self.modules.items()},
+            },
+        )
 
-    def _load_checkpoint(self) -> None:
-        path = self.run_dir / CHECKPOINT
-        if not path.exists():
-            raise CheckpointError(f"no checkpoint to resume at {path}")
-        state = torch.load(path, map_location=self.device, weights_only=False)
-        missing = {"step", "sac", "buffer"} - set(state) | (set(self.plugins) - set(state.get("plugins", {})))
+    def _restore(self, state: dict) -> None:
+        missing = set(self.modules) - set(state["modules"])
         if missing:
-            raise CheckpointError(
-                f"{path} was written by an incompatible version (missing {', '.join(sorted(missing))})"
-            )
+            raise CheckpointError(f"{self.run_dir / CHECKPOINT} holds no state for the modules {sorted(missing)}")
         self.step, self.episode, self.wall_s = state["step"], state["episode"], state["wall_s"]
+        self.initialized = state["initialized"]
         self.eval_history = [tuple(e) for e in state["eval_history"]]
-        self.sac.load_state_dict(state["sac"])
-        self.buffer.load_state_dict(state["buffer"])
+        self.eval_progress = list(state["eval_progress"])
+        self.success_history = list(state["success_history"])
+        self.critic_resets = state["critic_resets"]
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"].cpu() if self.device.type == "cpu" else state["generator"])
+        self.sac.load_state_dict(state["sac"])
+        self.buffer.load_state_dict(state["buffer"])
         self.task.load_state_dict(state["task"])
         self.eval_task.load_state_dict(state["eval_task"])
-        for name, plugin in self.plugins.items():
-            plugin.load_state_dict(state["plugins"][name])
-        self.initialized = state.get("initialized", True)  # checkpoints of older versions: no initial search
-        self.success_history = list(state.get("success_history", []))
-        self.eval_progress = list(state.get("eval_progress", []))  # absent in checkpoints of older versions
+        for name, module in self.modules.items():
+            module.load_state_dict(state["modules"][name])
+
+
+@dataclass
+class _Episode:
+    """The training episode in progress."""
+
+    obs: np.ndarray
+    parts: dict[str, float]  # sums of the module components that metrics.csv shows (formal_return, ...)
+    ret: float = 0.0
+    success: bool = False
+    progress: float = 0.0  # ground truth at the last step, for the log only
+    pending: int = 0  # newest transitions whose module components are not computed yet (never sampled)
+
+
+@dataclass
+class _Window:
+    """What happened since the last episode row: SAC's summed metrics (kept as tensors) and the clock."""
+
+    start: int
+    clock: float = field(default_factory=time.perf_counter)
+    sums: dict[str, torch.Tensor] = field(default_factory=dict)
+    updates: int = 0
+
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
+        for key, value in metrics.items():
+            self.sums[key] = self.sums[key] + value if key in self.sums else value
+        self.updates += 1
+
+    def means(self) -> dict[str, float]:
+        return {k: round(float(v) / self.updates, 6) for k, v in self.sums.items()} if self.updates else {}
+
+
+class _Setup:
+    """What a method's ``build`` gets (:class:`~corerl.methods.base.MethodSetup`): contexts and labelers."""
+
+    def __init__(self, trainer: Trainer) -> None:
+        self.config = trainer.config
+        self._trainer = trainer
+
+    def context(self, name: str, config) -> RunContext:
+        return self._trainer.context(name, config)
+
+    def teacher(self, kind: str):
+        from corerl.feedback import baseline_teachers as bt
+        from corerl.feedback.teachers import make_teacher
+
+        cfg, trainer = self.config, self._trainer
+        seed, run_dir = cfg.seed + 17, trainer.run_dir
+        if kind == "similarity":
+            task = trainer.renderer() if cfg.similarity.scorer == "checkpoint" else None
+            labeler = bt.similarity_teacher(cfg.similarity, seed, task)
+        else:
+            task = trainer.renderer() if cfg.teacher.teacher == "vlm" else None
+            if kind == "video":
+                labeler = make_teacher(cfg.teacher, seed, task, run_dir)
+            elif kind == "image":
+                labeler = bt.image_teacher(cfg.teacher, seed, task, run_dir)
+            elif kind == "rating":
+                labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir)
+            else:
+                raise ConfigError(f"unknown labeler kind {kind!r}; valid: video, image, rating, similarity")
+        return with_truth(labeler, trainer.truth)
+
+    def critic(self):
+        from corerl.rewards.text_feedback import OfflineCritic
+
+        return OfflineCritic(self._trainer.truth)
 
 
 def steps_to_reach(history: list[tuple[int, float, float]], level: float) -> int | None:
@@ -358,9 +555,10 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
         "steps_per_s": round(trainer.step / max(trainer.wall_s, 1e-9), 1),
         "video": str(video.relative_to(trainer.run_dir)) if video else None,
     }
-    from corerl.modules import plugin_summaries
-
-    extra = plugin_summaries(trainer)
+    extra: dict = {}
+    for module in trainer.modules.values():
+        extra.update(module.summary())
+    extra = json.loads(json.dumps(extra, default=float))
     summary.update(extra)
     summary["labels"] = extra.get("labels", 0)
     summary["images_sent"] = extra.get("images_sent", 0)

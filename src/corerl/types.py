@@ -19,7 +19,8 @@ class Segment:
         episode: Episode the steps belong to.
         obs: State observations ``[L, D]`` (float32), the observation *after* each step's action.
         action: Actions ``[L, A]``.
-        progress: Ground-truth task progress of each step ``[L]`` (offline teachers and analyses only).
+        progress: Ground-truth task progress of each step ``[L]``, or None: filled in only by
+            :mod:`corerl.truth`, for offline teachers and analyses (never in what a method samples).
         env_reward: The benchmark's dense reward of each step ``[L]`` (the scripted teacher's signal).
         frames: Per-step frames at reward-model resolution ``[L, h, w, 3]`` uint8, or None.
         sim_states: Per-step simulator states ``[L, S]`` for exact full-size re-rendering, or None.
@@ -30,7 +31,7 @@ class Segment:
     episode: int
     obs: np.ndarray
     action: np.ndarray
-    progress: np.ndarray
+    progress: np.ndarray | None
     env_reward: np.ndarray
     frames: np.ndarray | None = None
     sim_states: np.ndarray | None = None

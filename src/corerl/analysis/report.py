@@ -51,11 +51,12 @@ def table(runs: list[dict]) -> str:
         cells[(method, task)].append(_metric(s)[1])
         for key in ("labels", "tokens", "cost_usd", "wall_hours"):
             extra[method][key].append(float(s.get(key) or 0))
+        extra[method]["env_steps"].append(float(s.get("env_steps_total", s["steps"])))  # candidate trainings too
         # images the labeler was shown (paper Table 3); runs of older versions only recorded images sent to an API
         extra[method]["images"].append(float(s.get("images_queried", s.get("images_sent")) or 0))
     short = [t.split("/")[-1] for t in tasks]
-    head = "| method | " + " | ".join(short) + " | labels | images | tokens | $ | hours |"
-    lines = [head, "|" + "---|" * (len(tasks) + 6)]
+    head = "| method | " + " | ".join(short) + " | labels | images | tokens | $ | hours | env steps |"
+    lines = [head, "|" + "---|" * (len(tasks) + 7)]
     for method in methods:
         row = [method]
         for task in tasks:
@@ -68,6 +69,7 @@ def table(runs: list[dict]) -> str:
             f"{np.mean(e['tokens']):.0f}",
             f"{np.mean(e['cost_usd']):.4f}",
             f"{np.mean(e['wall_hours']):.3f}",
+            f"{np.mean(e['env_steps']):.0f}",
         ]
         lines.append("| " + " | ".join(row) + " |")
     stand_ins = sorted({x for r in runs for x in r["summary"].get("offline_stand_ins", [])})

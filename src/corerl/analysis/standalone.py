@@ -13,9 +13,11 @@ import numpy as np
 
 from corerl.config import FormalConfig, ResidualConfig, TeacherConfig
 from corerl.feedback.teachers import make_teacher
+from corerl.interface import BufferView
 from corerl.rollouts import collect
 from corerl.segments import UniformSampler
 from corerl.tasks import make_task, task_spec
+from corerl.truth import GroundTruth, with_truth
 
 
 def label_rollout_pairs(
@@ -35,8 +37,10 @@ def label_rollout_pairs(
     """
     vlm = teacher_config.teacher == "vlm"
     buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=vlm)
-    teacher = make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out)
-    sampled = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(buffer, pairs)
+    truth = GroundTruth(buffer)
+    teacher = with_truth(make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out), truth)
+    sampled = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(BufferView(buffer), pairs)
+    sampled = [truth.pair(p) for p in sampled]  # the analyses compare answers with true progress
     labels = []
     for k in range(0, len(sampled), batch):
         labels += teacher.label(sampled[k : k + batch])

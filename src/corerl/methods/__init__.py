@@ -1,7 +1,7 @@
 """Method registry: one short module per row of the paper's tables."""
 
 from corerl.errors import ConfigError
-from corerl.methods.base import Hook, Method
+from corerl.methods.base import Method, MethodSetup
 from corerl.methods.clip_score import CLIP_SCORE
 from corerl.methods.core import CORE, FRM, RRM, RRM_NO_IMP
 from corerl.methods.env_reward import ENV_DENSE, ENV_SPARSE
@@ -29,7 +29,7 @@ _METHODS: dict[str, Method] = {
     )
 }
 
-__all__ = ["Hook", "Method", "get_method", "method_names"]
+__all__ = ["Method", "MethodSetup", "get_method", "method_names"]
 
 
 def method_names() -> tuple[str, ...]:

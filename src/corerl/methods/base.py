@@ -1,39 +1,39 @@
-"""What a method is: which reward components SAC optimises, and the hooks that produce them."""
+"""What a method is: which reward components SAC optimises, and the reward modules that produce them."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
-    from corerl.train import Trainer
+    from corerl.config import TrainConfig
+    from corerl.interface import RewardModule, RunContext
 
 
-@dataclass(frozen=True)
-class Hook:
-    """A scheduled step of Algorithm 1 (formal-reward update every M, VLM query + reward learning every N, ...).
+class MethodSetup(Protocol):
+    """What a method's ``build`` receives from the trainer to compose its modules.
 
-    Attributes:
-        name: Shown in logs.
-        every: Runs every ``every`` steps ...
-        start: ... from step ``start`` on (at ``start``, ``start + every``, ...).
-        run: ``run(trainer, step) -> metrics``; it may relabel buffer components.
+    ``teacher`` and ``critic`` build the labelers of the run: an offline stand-in among them is handed the
+    ground-truth progress of what it is asked about (:mod:`corerl.truth`); the modules only see their answers.
     """
 
-    name: str
-    every: int
-    start: int
-    run: Callable[[Trainer, int], dict[str, float]]
+    config: TrainConfig
 
-    def due(self, step: int) -> bool:
-        """Whether the hook runs after env step ``step``."""
-        return step >= self.start and (step - self.start) % self.every == 0
+    def context(self, name: str, config: Any) -> RunContext:
+        """The context of module ``name`` with its own config section and random stream."""
+
+    def teacher(self, kind: str) -> Any:
+        """The run's labeler of ``kind``: ``video`` (CoRe), ``image`` (RL-VLM-F), ``rating`` (ERL-VLM) or
+        ``similarity`` (PrefVLM), as ``config.teacher`` (and ``config.rating`` / ``config.similarity``) say."""
+
+    def critic(self) -> Any:
+        """Text2Reward's offline critic (a stand-in for the person who watches the policy)."""
 
 
 @dataclass(frozen=True)
 class Method:
-    """A row of the paper's tables: the reward SAC trains on, and how it is produced.
+    """A row of the paper's tables: the reward SAC trains on, and the modules that produce it.
 
     Attributes:
         name: Registry name (``env-dense``, ``core``, ...).
@@ -41,7 +41,7 @@ class Method:
         description: One line for ``corerl methods``.
         reward_weights: Reward components stored in the buffer and their weights in the SAC reward.
         needs_frames: Whether per-step frames must be rendered and stored (image reward models).
-        build_hooks: Creates the method's scheduled hooks for a trainer.
+        build: Composes the method's reward modules, in the order their events run at a shared step.
         needs_sim_states: Whether per-step simulator states are stored (full-size re-rendering for a labeler);
             None = as ``needs_frames``.
     """
@@ -51,5 +51,5 @@ class Method:
     description: str
     reward_weights: dict[str, float]
     needs_frames: bool = False
-    build_hooks: Callable[[Trainer], list[Hook]] = field(default=lambda trainer: [])
+    build: Callable[[MethodSetup], list[RewardModule]] = field(default=lambda setup: [])
     needs_sim_states: bool | None = None

@@ -3,12 +3,14 @@
 from corerl.methods.base import Method
 
 
-def _build(trainer):
-    from corerl.pretraining import UnsupervisedPretraining
-    from corerl.rewards.clip_score import ClipScoreModule
+def _build(setup):
+    from corerl.modules import ClipScoreModule, UnsupervisedPretraining
 
-    ClipScoreModule(trainer)
-    return UnsupervisedPretraining(trainer).hooks()
+    cfg = setup.config
+    return [
+        ClipScoreModule(setup.context("clip_score", cfg.clip_score)),
+        UnsupervisedPretraining(setup.context("pebble", cfg.pebble)),
+    ]
 
 
 CLIP_SCORE = Method(
@@ -19,5 +21,5 @@ CLIP_SCORE = Method(
     reward_weights={"clip": 1.0},
     needs_frames=False,
     needs_sim_states=True,
-    build_hooks=_build,
+    build=_build,
 )

@@ -3,27 +3,31 @@
 from corerl.methods.base import Method
 
 
-def _core(trainer):
-    from corerl.modules import FormalRewardModule, ResidualRewardModule
+def _residual(setup, **kwargs):
+    from corerl.modules import ResidualRewardModule
 
-    formal = FormalRewardModule(trainer)
-    residual = ResidualRewardModule(trainer)
-    return formal.hooks() + residual.hooks()
+    images = 2 * setup.config.teacher.frames_per_clip
+    return ResidualRewardModule(setup.context("residual", setup.config.rrm), setup.teacher("video"), images, **kwargs)
 
 
-def _frm(trainer):
-    from corerl.modules import FormalRewardModule, ResidualRewardModule
+def _core(setup):
+    from corerl.modules import FormalRewardModule
 
-    formal = FormalRewardModule(trainer, refinements=trainer.config.frm.searches - 1)
-    labels = ResidualRewardModule(trainer, train=False)  # labels for F_p only; no residual reward
-    return formal.hooks() + (labels.hooks() if formal.refinements > 0 else [])
+    return [FormalRewardModule(setup.context("formal", setup.config.frm)), _residual(setup)]
+
+
+def _frm(setup):
+    from corerl.modules import FormalRewardModule
+
+    formal = FormalRewardModule(setup.context("formal", setup.config.frm), refinements=setup.config.frm.searches - 1)
+    if formal.refinements <= 0:
+        return [formal]
+    return [formal, _residual(setup, train=False)]  # labels for F_p only; no residual reward
 
 
 def _rrm(kl_weight):
-    def build(trainer):
-        from corerl.modules import ResidualRewardModule
-
-        return ResidualRewardModule(trainer, kl_weight=kl_weight, clip=1.0).hooks()
+    def build(setup):
+        return [_residual(setup, kl_weight=kl_weight, clip=1.0)]
 
     return build
 
@@ -35,7 +39,7 @@ CORE = Method(
     "preferences with importance weights; each clipped to +-0.5",
     reward_weights={"formal": 1.0, "residual": 1.0},
     needs_frames=True,
-    build_hooks=_core,
+    build=_core,
 )
 
 FRM = Method(
@@ -44,7 +48,7 @@ FRM = Method(
     description="formal reward only (ablation); --frm-iterations 0/2/4 gives the paper's FRM^0/FRM^2/FRM^4",
     reward_weights={"formal": 1.0},
     needs_frames=True,
-    build_hooks=_frm,
+    build=_frm,
 )
 
 RRM = Method(
@@ -53,7 +57,7 @@ RRM = Method(
     description="residual image reward only (ablation), importance-weight KL on",
     reward_weights={"residual": 1.0},
     needs_frames=True,
-    build_hooks=_rrm(None),
+    build=_rrm(None),
 )
 
 RRM_NO_IMP = Method(
@@ -62,5 +66,5 @@ RRM_NO_IMP = Method(
     description="residual image reward only, without the importance-weight KL (alpha = 0)",
     reward_weights={"residual": 1.0},
     needs_frames=True,
-    build_hooks=_rrm(0.0),
+    build=_rrm(0.0),
 )

@@ -3,17 +3,15 @@
 from corerl.methods.base import Method
 
 
-def _build(trainer):
-    from corerl.feedback.baseline_teachers import rating_teacher
-    from corerl.modules import RatingRewardModule
-    from corerl.pretraining import UnsupervisedPretraining
+def _build(setup):
+    from corerl.modules import RatingRewardModule, UnsupervisedPretraining
 
-    cfg = trainer.config
-    pebble = UnsupervisedPretraining(trainer)
-    task = trainer.render_task if cfg.teacher.teacher == "vlm" else None
-    rater = rating_teacher(cfg.teacher, cfg.rating, cfg.seed + 17, task, trainer.run_dir)
-    ratings = RatingRewardModule(trainer, rater, pebble.first_query)
-    return ratings.hooks() + pebble.hooks()
+    cfg = setup.config
+    pebble = UnsupervisedPretraining(setup.context("pebble", cfg.pebble))
+    ratings = RatingRewardModule(
+        setup.context("rating", cfg.erlvlm), cfg.rating, setup.teacher("rating"), pebble.first_query
+    )
+    return [ratings, pebble]
 
 
 ERL_VLM = Method(
@@ -23,5 +21,5 @@ ERL_VLM = Method(
     "single frames with the rating-based loss",
     reward_weights={"residual": 1.0},
     needs_frames=True,
-    build_hooks=_build,
+    build=_build,
 )

@@ -3,11 +3,10 @@
 from corerl.methods.base import Method
 
 
-def _build(trainer):
+def _build(setup):
     from corerl.modules import codegen_reward
 
-    codegen_reward(trainer, "eureka")
-    return []
+    return [codegen_reward(setup, "eureka")]
 
 
 EUREKA = Method(
@@ -16,5 +15,5 @@ EUREKA = Method(
     description="LLM reward code from the task's (pruned) environment source; 5 searches x 4 candidates, each "
     "scored by a short SAC training, with reward reflection on per-component statistics",
     reward_weights={"formal": 1.0},
-    build_hooks=_build,
+    build=_build,
 )

@@ -3,25 +3,21 @@
 from corerl.methods.base import Method
 
 
-def _build(trainer):
-    from corerl.feedback.baseline_teachers import similarity_teacher
-    from corerl.modules import ResidualRewardModule
-    from corerl.pretraining import UnsupervisedPretraining
+def _build(setup):
+    from corerl.modules import ResidualRewardModule, UnsupervisedPretraining
     from corerl.rewards.rime import RimeFilter
 
-    cfg, sim = trainer.config, trainer.config.similarity
-    pebble = UnsupervisedPretraining(trainer)
-    task = trainer.render_task if sim.scorer == "checkpoint" else None
-    labeler = similarity_teacher(sim, cfg.seed + 17, task)
+    cfg, sim = setup.config, setup.config.similarity
+    pebble = UnsupervisedPretraining(setup.context("pebble", cfg.pebble))
     rime = RimeFilter(sim.rime_alpha, sim.rime_beta_init, sim.rime_beta_min, sim.rime_decay_updates, sim.rime_flip_tau)
     residual = ResidualRewardModule(
-        trainer,
-        config=cfg.prefvlm,
-        teacher=(labeler, 2 * cfg.prefvlm.segment),
+        setup.context("residual", cfg.prefvlm),
+        setup.teacher("similarity"),
+        images_per_query=2 * cfg.prefvlm.segment,
         first_query=pebble.first_query,
         label_filter=rime,
     )
-    return residual.hooks() + pebble.hooks()
+    return [residual, pebble]
 
 
 PREFVLM = Method(
@@ -32,5 +28,5 @@ PREFVLM = Method(
     reward_weights={"residual": 1.0},
     needs_frames=False,
     needs_sim_states=True,
-    build_hooks=_build,
+    build=_build,
 )

@@ -3,17 +3,18 @@
 from corerl.methods.base import Method
 
 
-def _build(trainer):
-    from corerl.feedback.baseline_teachers import image_teacher
-    from corerl.modules import ResidualRewardModule
-    from corerl.pretraining import UnsupervisedPretraining
+def _build(setup):
+    from corerl.modules import ResidualRewardModule, UnsupervisedPretraining
 
-    cfg = trainer.config
-    pebble = UnsupervisedPretraining(trainer)
-    task = trainer.render_task if cfg.teacher.teacher == "vlm" else None
-    labeler = image_teacher(cfg.teacher, cfg.seed + 17, task, trainer.run_dir)
-    residual = ResidualRewardModule(trainer, config=cfg.rlvlmf, teacher=(labeler, 2), first_query=pebble.first_query)
-    return residual.hooks() + pebble.hooks()
+    cfg = setup.config
+    pebble = UnsupervisedPretraining(setup.context("pebble", cfg.pebble))
+    residual = ResidualRewardModule(
+        setup.context("residual", cfg.rlvlmf),
+        setup.teacher("image"),
+        images_per_query=2,
+        first_query=pebble.first_query,
+    )
+    return [residual, pebble]
 
 
 RL_VLM_F = Method(
@@ -23,5 +24,5 @@ RL_VLM_F = Method(
     "between two single frames (two-stage prompt)",
     reward_weights={"residual": 1.0},
     needs_frames=True,
-    build_hooks=_build,
+    build=_build,
 )

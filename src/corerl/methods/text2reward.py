@@ -3,13 +3,12 @@
 from corerl.methods.base import Method
 
 
-def _build(trainer):
+def _build(setup):
     from corerl.modules import codegen_reward
-    from corerl.rewards.text_feedback import critique_reflection, human_reflection
+    from corerl.rewards.text_feedback import human_reflection
 
-    human = trainer.config.codegen.feedback == "human"
-    codegen_reward(trainer, "text2reward", human_reflection if human else critique_reflection)
-    return []
+    human = setup.config.codegen.feedback == "human"
+    return [codegen_reward(setup, "text2reward", human_reflection if human else setup.critic())]
 
 
 TEXT2REWARD = Method(
@@ -18,5 +17,5 @@ TEXT2REWARD = Method(
     description="LLM reward code from a Pythonic environment abstraction, refined over 5 rounds from feedback "
     "text (a person at the terminal, or an offline critique)",
     reward_weights={"formal": 1.0},
-    build_hooks=_build,
+    build=_build,
 )

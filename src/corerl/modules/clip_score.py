@@ -8,13 +8,10 @@ states at the encoder's resolution (the arm hidden, as for every image reward he
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 
-if TYPE_CHECKING:
-    from corerl.train import Trainer
+from corerl.interface import RewardModule, RunContext
 
 
 def clip_reward(images: torch.Tensor, goal: torch.Tensor, baseline: torch.Tensor, alpha: float) -> torch.Tensor:
@@ -28,27 +25,33 @@ def clip_reward(images: torch.Tensor, goal: torch.Tensor, baseline: torch.Tensor
     return 1 - 0.5 * diff.pow(2).sum(-1)
 
 
-class ClipScoreModule:
-    """Trainer plugin: the ``clip`` reward column from a local CLIP checkpoint (``config.clip_score``)."""
+class ClipScoreModule(RewardModule):
+    """The ``clip`` reward column from a local CLIP checkpoint (``ctx.config`` is a ``ClipScoreConfig``)."""
 
-    def __init__(self, trainer: Trainer) -> None:
+    name = "clip_score"
+
+    def __init__(self, ctx: RunContext) -> None:
         from corerl.feedback.embeddings import ClipEmbedder
 
-        cfg = trainer.config.clip_score
-        self.trainer, self.cfg = trainer, cfg
-        self.embedder = ClipEmbedder(cfg.checkpoint, "--clip-score.checkpoint", trainer.config.device)
-        self.goal = self.embedder.text_embedding(trainer.spec.description)
+        cfg = ctx.config
+        self.ctx, self.cfg = ctx, cfg
+        self.embedder = ClipEmbedder(cfg.checkpoint, "--clip-score.checkpoint", str(ctx.device))
+        self.goal = self.embedder.text_embedding(ctx.spec.description)
         self.baseline = self.embedder.text_embedding(cfg.baseline_text)
         self.frames_scored = 0
-        trainer.reward_sources["clip"] = self._source
-        trainer.plugins["clip_score"] = self
 
-    def _source(self, idx: np.ndarray) -> np.ndarray:
-        buf, task = self.trainer.buffer, self.trainer.render_task
+    def sources(self):
+        return {"clip": self.source}
+
+    def source(self, idx: np.ndarray) -> np.ndarray:
+        """CLIP reward of buffer rows ``idx``, from frames re-rendered at the encoder's resolution."""
+        buf, renderer = self.ctx.buffer, self.ctx.renderer
+        episodes, states = buf.episode, buf.episode_states
+        sims = buf.sim_states(idx)
         frames = np.stack(
             [
-                task.render_state(buf.sim_states[i], buf.episode_states.get(int(buf.episode[i])), self.cfg.image_size)
-                for i in idx
+                renderer.render_state(sim, states.get(int(episodes[i])), self.cfg.image_size)
+                for i, sim in zip(idx, sims, strict=True)
             ]
         )
         self.frames_scored += len(frames)

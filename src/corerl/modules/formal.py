@@ -2,28 +2,27 @@
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-from dataclasses import replace
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from dataclasses import asdict, replace
 
 import numpy as np
 
 from corerl.errors import ConfigError, RewardProgramError
-from corerl.methods.base import Hook, Method
-from corerl.modules.feedback import shared_feedback
+from corerl.interface import BeforeTraining, CandidateRun, Event, Every, RewardModule, RunContext
 from corerl.rewards.formal import FormalRewardSearch, fp_scorer, policy_feedback, targets
 from corerl.rewards.program import RewardProgram, SandboxLimits
 from corerl.rewards.proposers import PROPOSERS, LLMProposer, OfflineProposer, PolicyFeedback
-
-if TYPE_CHECKING:
-    from corerl.train import Trainer
+from corerl.rewards.text_feedback import statistics_reflection
 
 _log = logging.getLogger(__name__)
 
+Reflection = Callable[[RunContext, RewardProgram, CandidateRun], PolicyFeedback]
+"""``fn(ctx, program, candidate) -> feedback`` on the best candidate's short training, for the next F_c search."""
 
-def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], clip: float):
-    """Reward source ``indices -> formal reward`` from the program currently in ``program_ref[0]``.
+
+def program_source(ctx: RunContext, program_ref: list[RewardProgram | None], clip: float):
+    """Reward source ``indices -> formal reward`` from the program currently in ``program_ref[0]``, clipped.
 
     A call that fails is tried once more on a fresh worker (a worker killed from outside, or a wall-clock limit
     hit on a loaded machine, should not end a long run); a program that fails twice on the same batch ends it.
@@ -33,9 +32,8 @@ def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], c
         program = program_ref[0]
         if program is None:
             return np.zeros(len(idx))
-        buf = trainer.buffer
-        obs = buf.next_obs[idx].cpu().numpy()
-        args = (obs, buf.action[idx].cpu().numpy(), targets(trainer.spec, obs))
+        obs = ctx.buffer.next_obs(idx).cpu().numpy()
+        args = (obs, ctx.buffer.action(idx).cpu().numpy(), targets(ctx.spec, obs))
         try:
             total, _ = program(*args)
         except RewardProgramError as err:
@@ -46,7 +44,25 @@ def _program_source(trainer: Trainer, program_ref: list[RewardProgram | None], c
     return source
 
 
-class FormalRewardModule:
+class CandidateReward(RewardModule):
+    """The ``formal`` column of a candidate's short training: one fixed program, clipped."""
+
+    name = "formal"
+
+    def __init__(self, ctx: RunContext, program: RewardProgram, clip: float) -> None:
+        self._source = program_source(ctx, [program], clip)
+
+    def sources(self):
+        return {"formal": self._source}
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class FormalRewardModule(RewardModule):
     """FRM in training: the initial F_c search, F_p searches every M steps, the clipped ``formal`` column.
 
     The code-generating baselines are this module too: Eureka and Text2Reward run ``fc_iterations`` task-completion
@@ -54,32 +70,33 @@ class FormalRewardModule:
     preference searches.
 
     Args:
-        trainer: The run.
+        ctx: The module's context (``ctx.config`` is a ``FormalConfig``).
         refinements: Preference searches after the initial one (paper: searches - 1 = 4; FRM^i ablations: i).
         style: Prompt style of an LLM proposer (``core``, ``eureka``, ``text2reward``).
         fc_iterations: Task-completion searches before training (CoRe: 1).
         candidate_steps: Env steps of each candidate's short training (None = ``init_steps / candidates``).
-        reflection: ``fn(trainer, program, child_trainer) -> PolicyFeedback`` for the next F_c search
-            (None = per-component statistics of the child's last episodes, Eureka's reward reflection).
+        reflection: Feedback for the next F_c search (None = :func:`statistics_reflection`, Eureka's reward
+            reflection).
         clip: The formal reward is clipped to [-clip, clip] (None = ``frm.clip``).
     """
 
+    name = "formal"
+
     def __init__(
         self,
-        trainer: Trainer,
+        ctx: RunContext,
         refinements: int | None = None,
         style: str = "core",
         fc_iterations: int = 1,
         candidate_steps: int | None = None,
-        reflection=None,
+        reflection: Reflection | None = None,
         clip: float | None = None,
     ) -> None:
-        cfg = trainer.config.frm
-        clip = cfg.clip if clip is None else clip
+        cfg = ctx.config
+        self.clip = cfg.clip if clip is None else clip
         if cfg.proposer not in PROPOSERS:
             raise ConfigError(f"unknown proposer {cfg.proposer!r}; valid proposers: {', '.join(PROPOSERS)}")
-        self.trainer = trainer
-        self.cfg = cfg
+        self.ctx, self.cfg = ctx, cfg
         self.refinements = cfg.searches - 1 if refinements is None else refinements
         self.fc_iterations = fc_iterations
         self.candidate_steps = candidate_steps
@@ -89,85 +106,122 @@ class FormalRewardModule:
             from corerl.feedback.client import ChatClient
 
             self.client = ChatClient(
-                cfg.provider, trainer.run_dir / "query_cache.sqlite", trainer.run_dir / "formal" / "requests.jsonl"
+                cfg.provider, ctx.run_dir / "query_cache.sqlite", ctx.run_dir / "formal" / "requests.jsonl"
             )
             proposer = LLMProposer(self.client, style)
         else:
-            proposer = OfflineProposer(trainer.config.seed + 31, max_reward=clip)
+            proposer = OfflineProposer(ctx.info.seed + 31, max_reward=self.clip)
         limits = SandboxLimits(cpu_s=cfg.cpu_s, wall_s=cfg.cpu_s * 1.5 + 5, memory_mb=cfg.memory_mb)
-        self.search = FormalRewardSearch(trainer.spec, proposer, cfg.candidates, trainer.run_dir / "formal", limits)
+        self.search = FormalRewardSearch(ctx.spec, proposer, cfg.candidates, ctx.run_dir / "formal", limits)
         self._program: list[RewardProgram | None] = [None]
-        trainer.reward_sources["formal"] = _program_source(trainer, self._program, clip)
-        trainer.plugins["formal"] = self
-        self.init_steps_used = 0
+        self._source = program_source(ctx, self._program, self.clip)
+        self.init_steps_used = 0  # env steps of the candidates' short trainings
+        self.fc_scores: dict[str, float] = {}  # program id -> F_c
+        self.fc_index: dict[str, int] = {}  # program id -> its number among the candidates (seeds its training)
+        self.fc_feedback: dict | None = None  # the reflection on the last F_c search, for the next one
 
-    def hooks(self) -> list[Hook]:
-        """F_p searches every M steps (as many as ``refinements``)."""
-        if self.refinements <= 0:
-            return []
-        return [Hook("formal", self.cfg.update_every, self.cfg.update_every, self._refine)]
+    def sources(self):
+        return {"formal": self._source}
 
-    def before_training(self) -> None:
-        """Initial formal reward by task completion (F_c): each candidate trains a fresh SAC briefly."""
-        if self.search.best is not None:
-            return
+    def schedule(self) -> list[Event]:
+        """The initial F_c search, then F_p searches every M steps (as many as ``refinements``)."""
+        events: list[Event] = [BeforeTraining()]
+        if self.refinements > 0:
+            events.append(Every(self.cfg.update_every))
+        return events
+
+    def on_event(self, event: Event) -> dict[str, float]:
+        if isinstance(event, BeforeTraining):
+            return self._initial_search()
+        return self._refine()
+
+    def _initial_search(self) -> dict[str, float]:
+        """Initial formal reward by task completion (F_c): each candidate trains a fresh SAC briefly.
+
+        F_c is the evaluation success rate of the candidate's policy; ties go to the incumbent, then to the
+        candidate proposed first (no other signal: the paper and Eureka score by task success alone). The run is
+        checkpointed after every candidate and every search, so a killed search resumes where it stopped.
+        """
         if self.cfg.init_steps <= 0 and self.candidate_steps is None:  # no budget: the first valid candidate
-            self.search.search(lambda program: 0.0, score_name="fc")
+            if self.search.iterations == 0:
+                self.search.search(lambda program: 0.0, score_name="fc")
             self._program[0] = self.search.best_program
-            return
-        per_candidate = self.candidate_steps or max(1, self.cfg.init_steps // self.cfg.candidates)
-        scores: dict[str, float] = {}  # program id -> F_c
-        children: dict[str, Trainer] = {}  # the short trainings of this search (and the incumbent's)
+            return {}
+        runs: dict[str, CandidateRun] = {}  # the short trainings held in memory (this process's)
 
         def completion(program: RewardProgram) -> float:
-            if program.id in scores:  # the incumbent of an earlier search keeps its score (no retraining)
-                return scores[program.id]
-            success, progress, child = task_completion(self.trainer, program, per_candidate, len(scores) + 1)
-            self.init_steps_used += per_candidate
-            scores[program.id] = success + 1e-3 * progress  # ties in success (common in short runs): more progress
-            children[program.id] = child
-            return scores[program.id]
+            if program.id not in self.fc_scores:  # the incumbent of an earlier search keeps its score
+                self.fc_index[program.id] = len(self.fc_index) + 1
+                runs[program.id] = self._train(program)
+                self.init_steps_used += self._candidate_steps()
+                self.fc_scores[program.id] = runs[program.id].success
+            return self.fc_scores[program.id]
 
-        feedback = None
-        for iteration in range(self.fc_iterations):
-            best = self.search.search(completion, feedback, score_name="fc")
-            self.trainer.log.scalars(iteration, {"formal/fc": best.fc or 0.0})
-            for stale in [k for k in children if k != best.id]:
-                del children[stale]
-            if iteration + 1 < self.fc_iterations:
-                reflection = self.reflection(self.trainer, self.search.best_program, children[best.id])
-                feedback = replace(reflection, failures=self.search.failures())
+        while self.search.iterations < self.fc_iterations:
+            feedback = None if self.fc_feedback is None else PolicyFeedback(**self.fc_feedback)
+            best = self.search.search(completion, feedback, score_name="fc", on_scored=self.ctx.checkpoint)
+            self.ctx.log({"fc": best.fc or 0.0}, step=self.search.iterations - 1)
+            if self.search.iterations < self.fc_iterations:
+                if best.id not in runs:  # trained before a resume: the same short training again, not counted
+                    runs[best.id] = self._train(self.search.best_program)
+                reflection = self.reflection(self.ctx, self.search.best_program, runs[best.id])
+                self.fc_feedback = asdict(replace(reflection, failures=self.search.failures()))
+            runs = {k: v for k, v in runs.items() if k == best.id}
+            self.ctx.checkpoint()
         self._program[0] = self.search.best_program
+        return {}
 
-    def _refine(self, trainer: Trainer, step: int) -> dict[str, float]:
+    def _candidate_steps(self) -> int:
+        return self.candidate_steps or max(1, self.cfg.init_steps // self.cfg.candidates)
+
+    def _train(self, program: RewardProgram) -> CandidateRun:
+        index = self.fc_index[program.id]
+        return self.ctx.train_candidate(
+            lambda child: CandidateReward(child, program, self.clip),
+            "formal",
+            self._candidate_steps(),
+            self.cfg.init_eval_episodes,
+            index,
+            self.ctx.run_dir / "formal" / "fc" / f"{index}_{program.id}",
+        )
+
+    def _refine(self) -> dict[str, float]:
         if self.search.iterations > self.refinements:
             return {}
-        feedback_store = shared_feedback(trainer)
-        items = feedback_store.store.items(upto=step)
+        ctx = self.ctx
+        items = ctx.preferences.items(upto=ctx.step)
         if not items:
             return {}
-        recent = trainer.recent_indices(self.cfg.feedback_episodes)
-        obs = trainer.buffer.next_obs[recent].cpu().numpy()
+        recent = ctx.recent_indices(self.cfg.feedback_episodes)
+        obs = ctx.buffer.next_obs(recent).cpu().numpy()
         feedback = policy_feedback(
             self.search.best_program,
-            trainer.spec,
+            ctx.spec,
             obs,
-            trainer.buffer.action[recent].cpu().numpy(),
-            trainer.recent_success(self.cfg.feedback_episodes),
+            ctx.buffer.action(recent).cpu().numpy(),
+            ctx.recent_success(self.cfg.feedback_episodes),
             self.cfg.feedback_episodes,
             self.search.failures(),
         )
-        best = self.search.search(fp_scorer(trainer.spec, items), feedback)
+        best = self.search.search(fp_scorer(ctx.spec, items), feedback)
         self._program[0] = self.search.best_program
-        trainer.relabel("formal")
+        ctx.request_relabel("formal")
         return {"fp": best.fp or 0.0, "iteration": float(self.search.iterations)}
 
     def state_dict(self) -> dict:
-        return {"search": self.search.state_dict(), "init_steps_used": self.init_steps_used}
+        return {
+            "search": self.search.state_dict(),
+            "init_steps_used": self.init_steps_used,
+            "fc_scores": self.fc_scores,
+            "fc_index": self.fc_index,
+            "fc_feedback": self.fc_feedback,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.search.load_state_dict(state["search"])
         self.init_steps_used = state["init_steps_used"]
+        self.fc_scores, self.fc_index = dict(state["fc_scores"]), dict(state["fc_index"])
+        self.fc_feedback = state["fc_feedback"]
         self._program[0] = self.search.best_program
 
     def summary(self) -> dict:
@@ -190,51 +244,11 @@ class FormalRewardModule:
         return out
 
 
-def statistics_reflection(trainer: Trainer, program: RewardProgram, child: Trainer) -> PolicyFeedback:
-    """Eureka-style reward reflection: per-component (max, mean, min) and the success of the child's training."""
-    episodes = trainer.config.frm.feedback_episodes
-    recent = child.recent_indices(episodes)
-    return policy_feedback(
-        program,
-        trainer.spec,
-        child.buffer.next_obs[recent].cpu().numpy(),
-        child.buffer.action[recent].cpu().numpy(),
-        child.eval_history[-1][1] if child.eval_history else 0.0,
-        episodes,
-        [],
-    )
-
-
-def task_completion(trainer: Trainer, program: RewardProgram, steps: int, index: int) -> tuple[float, float, Trainer]:
-    """F_c: train a fresh SAC on ``program`` (clipped) for ``steps`` steps; (eval success, eval progress, the run)."""
-    from corerl.train import Trainer as _Trainer
-
-    cfg = trainer.config
-    child = dataclasses.replace(
-        cfg,
-        steps=steps,
-        random_steps=min(cfg.random_steps, steps // 2),
-        eval_every=steps,
-        checkpoint_every=steps,
-        eval_episodes=cfg.frm.init_eval_episodes,
-        video=False,
-        tensorboard=False,
-        progress_bar=False,
-        seed=cfg.seed * 1000 + index,
-    )
-    probe = Method("fc-probe", "", "F_c probe", {"formal": 1.0})
-    run = _Trainer(child, trainer.run_dir / "formal" / "fc" / f"{index}_{program.id}", method=probe)
-    ref = [program]
-    run.reward_sources["formal"] = _program_source(run, ref, cfg.frm.clip)
-    summary = run.run()
-    return float(summary["final_eval_success"]), float(run.last_eval_progress), run
-
-
-def codegen_reward(trainer: Trainer, style: str, reflection=None) -> FormalRewardModule:
+def codegen_reward(setup, style: str, reflection: Reflection | None = None) -> FormalRewardModule:
     """Eureka / Text2Reward: ``frm.searches`` task-completion searches before training, no preference searches."""
-    cfg = trainer.config
+    cfg = setup.config
     return FormalRewardModule(
-        trainer,
+        setup.context("formal", cfg.frm),
         refinements=0,
         style=style,
         fc_iterations=cfg.frm.searches,

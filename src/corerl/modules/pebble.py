@@ -9,15 +9,10 @@ critics are re-initialised, and ``reset_update`` gradient steps run on the learn
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 
-from corerl.methods.base import Hook
+from corerl.interface import Event, Once, RewardModule, RunContext
 from corerl.rl.buffer import Batch
-
-if TYPE_CHECKING:
-    from corerl.train import Trainer
 
 
 def knn_state_entropy(obs: torch.Tensor, pool: torch.Tensor, k: int, chunk: int = 10_000) -> torch.Tensor:
@@ -58,49 +53,44 @@ class _RunningStd:
         return self.var.sqrt()
 
 
-class UnsupervisedPretraining:
-    """Trainer plugin: the entropy reward of minibatches during pre-training, then the critic reset.
+class UnsupervisedPretraining(RewardModule):
+    """PEBBLE as a reward module: the entropy reward of minibatches during pre-training, then the critic reset.
 
     Args:
-        trainer: The run (its ``config.pebble`` holds the settings).
+        ctx: The module's context (``ctx.config`` is a ``PretrainConfig``).
     """
 
-    def __init__(self, trainer: Trainer) -> None:
-        self.trainer = trainer
-        self.cfg = trainer.config.pebble
-        self.start = trainer.config.random_steps
+    name = "pebble"
+
+    def __init__(self, ctx: RunContext) -> None:
+        self.ctx, self.cfg = ctx, ctx.config
+        self.start = ctx.info.random_steps
         self.end = self.start + self.cfg.unsup_steps
-        self.stats = _RunningStd(trainer.device)
+        self.stats = _RunningStd(ctx.device)
         self.resets = 0
-        trainer.plugins["pebble"] = self
-        trainer.batch_reward = self.batch_reward
+        self.batch_transform = self._entropy_reward
 
     @property
     def first_query(self) -> int:
         """Step of the first query session: the end of pre-training (at least step 1)."""
         return max(self.end, 1)
 
-    def batch_reward(self, batch: Batch, step: int) -> torch.Tensor | None:
+    def _entropy_reward(self, batch: Batch, step: int) -> torch.Tensor | None:
         """Entropy reward ``[B]`` of the minibatch while pre-training, else None (the stored reward is used)."""
         if not (self.start < step <= self.end):
             return None
-        buf = self.trainer.buffer
-        entropy = knn_state_entropy(batch.obs, buf.obs[: buf.size], self.cfg.knn_k)
+        entropy = knn_state_entropy(batch.obs, self.ctx.buffer.stored_obs(), self.cfg.knn_k)
         if not self.cfg.normalize:
             return entropy
         self.stats.update(entropy)
         return entropy / self.stats.std.clamp_min(1e-8)
 
-    def hooks(self) -> list[Hook]:
+    def schedule(self) -> list[Event]:
         """The critic reset at the end of pre-training (after that step's query session has run)."""
-        if self.cfg.unsup_steps <= 0:
-            return []
-        return [Hook("pebble", self.trainer.config.steps + 1, self.end, self._reset)]
+        return [Once(self.end)] if self.cfg.unsup_steps > 0 else []
 
-    def _reset(self, trainer: Trainer, step: int) -> dict[str, float]:
-        trainer.sac.reset_critic(trainer.config.seed + 61 + self.resets)
-        for _ in range(self.cfg.reset_update):
-            trainer.sac.update(trainer.buffer.sample(trainer.config.sac.batch_size, trainer.reward_weights))
+    def on_event(self, event: Event) -> dict[str, float]:
+        self.ctx.request_critic_reset(self.cfg.reset_update)
         self.resets += 1
         return {"critic_reset": 1.0, "reset_updates": float(self.cfg.reset_update)}
 

@@ -94,7 +94,9 @@ class FormalRewardSearch:
         self.best: Candidate | None = None
         self.best_program: RewardProgram | None = None
         self.history: list[Candidate] = []
+        self.log_lines: list[str] = []  # search.jsonl: each search's candidates and its summary, as at its end
         self.iterations = 0
+        self.proposed: dict | None = None  # the answers of a search in progress (a resumed search reuses them)
 
     def _compile(self, answer: str, iteration: int) -> tuple[Candidate, RewardProgram | None]:
         try:
@@ -106,27 +108,53 @@ class FormalRewardSearch:
             ), None
 
     def search(
-        self, score: Callable[[RewardProgram], float], feedback: PolicyFeedback | None = None, score_name: str = "fp"
+        self,
+        score: Callable[[RewardProgram], float],
+        feedback: PolicyFeedback | None = None,
+        score_name: str = "fp",
+        on_scored: Callable[[], None] | None = None,
     ) -> Candidate:
-        """One search: propose, compile, score with ``score`` (F_p or F_c), choose, log. Returns the best."""
+        """One search: propose, compile, score with ``score`` (F_p or F_c), choose, log. Returns the best.
+
+        The answers and each candidate's outcome are kept in :attr:`proposed` (part of :meth:`state_dict`) as the
+        search goes, and ``on_scored`` runs after each candidate (a checkpoint): a search interrupted there and
+        restored goes on with the next candidate, with the same answers and the same log.
+        """
         iteration = self.iterations
         scored: list[tuple[Candidate, RewardProgram]] = []
         round_candidates: list[Candidate] = []
-        try:
-            answers = self.proposer.propose(self.spec, self.best.source if self.best else None, feedback, self.k)
-        except ProviderError as err:  # the previous best stays; the failure is logged and fed back
-            answers = []
-            round_candidates.append(Candidate("proposer", iteration, "", "rejected", f"proposer failed: {err}"))
-        for answer in answers:
+        if self.proposed is None or self.proposed["iteration"] != iteration:
+            try:
+                answers, failure = (
+                    self.proposer.propose(self.spec, self.best.source if self.best else None, feedback, self.k),
+                    "",
+                )
+            except ProviderError as err:  # the previous best stays; the failure is logged and fed back
+                answers, failure = [], f"proposer failed: {err}"
+            self.proposed = {"iteration": iteration, "answers": answers, "failure": failure, "outcomes": []}
+        answers, failure, outcomes = self.proposed["answers"], self.proposed["failure"], self.proposed["outcomes"]
+        if failure:
+            round_candidates.append(Candidate("proposer", iteration, "", "rejected", failure))
+        for n, answer in enumerate(answers):
             candidate, program = self._compile(answer, iteration)
             if program is not None:
-                try:
-                    setattr(candidate, score_name, float(score(program)))
-                    candidate.mode = program.mode
+                if n == len(outcomes):  # not scored before an interruption
+                    try:
+                        outcomes.append({"score": float(score(program)), "mode": program.mode, "error": None})
+                    except RewardProgramError as err:
+                        outcomes.append({"score": None, "mode": None, "error": str(err)})
+                    if on_scored is not None:
+                        on_scored()
+                outcome = outcomes[n]
+                if outcome["error"] is None:
+                    setattr(candidate, score_name, outcome["score"])
+                    candidate.mode = outcome["mode"]
                     scored.append((candidate, program))
-                except RewardProgramError as err:
-                    candidate.status, candidate.reason = "rejected", str(err)
+                else:
+                    candidate.status, candidate.reason = "rejected", outcome["error"]
                     program.close()
+            elif n == len(outcomes):
+                outcomes.append({"score": None, "mode": None, "error": candidate.reason})
             round_candidates.append(candidate)
         if self.best is not None and self.best_program is not None:  # re-score the incumbent on current data
             setattr(self.best, score_name, float(score(self.best_program)))
@@ -141,8 +169,18 @@ class FormalRewardSearch:
             self.best, self.best_program = winner, program
             winner.chosen = True
         self.history += round_candidates
-        self._write(iteration, round_candidates)
+        summary = {
+            "iteration": iteration,
+            "best": self.best.id if self.best else None,
+            "best_fp": self.best.fp if self.best else None,
+            "best_fc": self.best.fc if self.best else None,
+        }
+        for c in round_candidates:
+            self.log_lines.append(json.dumps({**asdict(c), "source": None, "file": f"candidates/{c.id}.py"}))
+        self.log_lines.append(json.dumps(summary))
         self.iterations += 1
+        self.proposed = None
+        self._write(round_candidates)
         if self.best is None:
             raise RewardProgramError(
                 "every candidate of the first search was rejected: " + "; ".join(c.reason for c in round_candidates)
@@ -154,26 +192,17 @@ class FormalRewardSearch:
         it = self.iterations - 1 if iteration is None else iteration
         return [f"candidate {c.id}: {c.reason}" for c in self.history if c.iteration == it and c.status != "ok"]
 
-    def _write(self, iteration: int, candidates: list[Candidate]) -> None:
+    def _write(self, candidates: list[Candidate]) -> None:
+        """Write the candidates' programs, rewrite ``search.jsonl`` from :attr:`log_lines`, and ``best.py``."""
         if self.out_dir is None:
             return
         folder = self.out_dir / "candidates"
         folder.mkdir(parents=True, exist_ok=True)
-        with (self.out_dir / "search.jsonl").open("a") as f:
-            for c in candidates:
-                (folder / f"{c.id}.py").write_text(c.source)
-                f.write(json.dumps({**asdict(c), "source": None, "file": f"candidates/{c.id}.py"}) + "\n")
-            f.write(
-                json.dumps(
-                    {
-                        "iteration": iteration,
-                        "best": self.best.id if self.best else None,
-                        "best_fp": self.best.fp if self.best else None,
-                        "best_fc": self.best.fc if self.best else None,
-                    }
-                )
-                + "\n"
-            )
+        for c in candidates:
+            (folder / f"{c.id}.py").write_text(c.source)
+        tmp = self.out_dir / "search.jsonl.tmp"
+        tmp.write_text("".join(line + "\n" for line in self.log_lines))
+        tmp.replace(self.out_dir / "search.jsonl")
         if self.best is not None:
             (self.out_dir / "best.py").write_text(self.best.source)
 
@@ -183,6 +212,8 @@ class FormalRewardSearch:
             "best": None if self.best is None else asdict(self.best),
             "iterations": self.iterations,
             "history": [asdict(c) for c in self.history],
+            "log_lines": self.log_lines,
+            "proposed": self.proposed,
             "proposer": getattr(self.proposer, "state_dict", lambda: None)(),
         }
 
@@ -190,10 +221,12 @@ class FormalRewardSearch:
         """Restore :meth:`state_dict` (the best program is recompiled in a fresh sandbox)."""
         self.iterations = state["iterations"]
         self.history = [Candidate(**c) for c in state["history"]]
+        self.log_lines, self.proposed = list(state["log_lines"]), state["proposed"]
         self.best = None if state["best"] is None else Candidate(**state["best"])
         self.best_program = None if self.best is None else compile_reward_program(self.best.source, self.limits)
-        if state.get("proposer") is not None and hasattr(self.proposer, "load_state_dict"):
+        if state["proposer"] is not None and hasattr(self.proposer, "load_state_dict"):
             self.proposer.load_state_dict(state["proposer"])
+        self._write([])  # search.jsonl as it stood at the checkpoint: a replayed search is not logged twice
 
 
 def fp_scorer(spec: TaskSpec, items: Sequence[tuple[SegmentPair, Preference]]) -> Callable[[RewardProgram], float]:

@@ -1,8 +1,9 @@
 """Text2Reward's feedback between rounds: a person's words, or an offline critique written from statistics.
 
-Both receive the best candidate's short training (a child :class:`~corerl.train.Trainer`) and return a
+Both receive the best candidate's short training (a :class:`~corerl.interface.CandidateRun`) and return a
 :class:`~corerl.rewards.proposers.PolicyFeedback` whose ``notes`` go into the next prompt; the per-component
-statistics are kept too (the offline proposer mutates by them).
+statistics are kept too (the offline proposer mutates by them). The offline critic stands in for the person who
+watches the policy, so it is given that training's ground-truth progress through :mod:`corerl.truth`.
 """
 
 from __future__ import annotations
@@ -10,20 +11,29 @@ from __future__ import annotations
 import sys
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from corerl.errors import ConfigError
+from corerl.rewards.formal import policy_feedback
 from corerl.rewards.proposers import PolicyFeedback
 
 if TYPE_CHECKING:
+    from corerl.interface import CandidateRun, RunContext
     from corerl.rewards.program import RewardProgram
-    from corerl.train import Trainer
+    from corerl.truth import GroundTruth
 
 
-def _statistics(trainer: Trainer, program: RewardProgram, child: Trainer) -> PolicyFeedback:
-    from corerl.modules import statistics_reflection
-
-    return statistics_reflection(trainer, program, child)
+def statistics_reflection(ctx: RunContext, program: RewardProgram, candidate: CandidateRun) -> PolicyFeedback:
+    """Eureka-style reward reflection: per-component (max, mean, min) and the success of the candidate's training."""
+    episodes = ctx.config.feedback_episodes
+    recent = candidate.recent_indices(episodes)
+    return policy_feedback(
+        program,
+        ctx.spec,
+        candidate.buffer.next_obs(recent).cpu().numpy(),
+        candidate.buffer.action(recent).cpu().numpy(),
+        candidate.success,
+        episodes,
+        [],
+    )
 
 
 def critique(success: float, final_progress: float, best_progress: float, episodes: int) -> str:
@@ -48,26 +58,34 @@ def critique(success: float, final_progress: float, best_progress: float, episod
     return text + "The task is solved reliably: keep the reward's structure and only refine its scales."
 
 
-def critique_reflection(trainer: Trainer, program: RewardProgram, child: Trainer) -> PolicyFeedback:
-    """Offline stand-in for the person who watches the policy: a critique from success and progress."""
-    feedback = _statistics(trainer, program, child)
-    success = child.eval_history[-1][1] if child.eval_history else 0.0
-    size = child.buffer.size
-    best = float(np.max(child.buffer.progress[:size])) if size else 0.0
-    feedback.notes = critique(success, child.last_eval_progress, best, trainer.config.frm.init_eval_episodes)
-    return feedback
+class OfflineCritic:
+    """Offline stand-in for the person who watches the policy: a critique from success and progress.
+
+    Args:
+        truth: The run's ground-truth channel (it holds each candidate training's progress).
+    """
+
+    offline = True
+
+    def __init__(self, truth: GroundTruth) -> None:
+        self._truth = truth
+
+    def __call__(self, ctx: RunContext, program: RewardProgram, candidate: CandidateRun) -> PolicyFeedback:
+        feedback = statistics_reflection(ctx, program, candidate)
+        seen = self._truth.candidate(str(candidate.folder))
+        feedback.notes = critique(
+            candidate.success, seen.final_eval_progress, seen.best_progress, ctx.config.init_eval_episodes
+        )
+        return feedback
 
 
-def human_reflection(trainer: Trainer, program: RewardProgram, child: Trainer) -> PolicyFeedback:
+def human_reflection(ctx: RunContext, program: RewardProgram, candidate: CandidateRun) -> PolicyFeedback:
     """Text2Reward with a person: write the policy's rollout video, show its path, read the feedback from stdin.
 
     The feedback is the lines typed until an empty line (or the end of the input).
     """
-    from corerl.video import write_mp4
-
-    feedback = _statistics(trainer, program, child)
-    child.evaluate(1, video_size=trainer.config.video_size)
-    video = write_mp4(child.run_dir / "rollout.mp4", child.last_video, fps=30)
+    feedback = statistics_reflection(ctx, program, candidate)
+    video = candidate.write_video(candidate.folder / "rollout.mp4", ctx.info.video_size)
     sys.stderr.write(
         f"\nText2Reward: the policy trained on reward {program.id} is in {video}\n"
         "Type your feedback on what it does wrong (end with an empty line):\n"

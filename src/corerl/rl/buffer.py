@@ -191,7 +191,7 @@ class ReplayBuffer:
             if self.frames is not None:
                 self.frames[:n] = state["frames"].to(self.device)
         self.episode[:n] = state["episode"]
-        self.progress[:n] = state.get("progress", 0.0)  # absent in buffers of older versions
+        self.progress[:n] = state["progress"]
         if self.sim_states is not None:
             self.sim_states[:n] = state["sim_states"]
         self.episode_states = dict(state["episode_states"])
