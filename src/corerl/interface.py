@@ -241,7 +241,6 @@ class RunInfo:
         frame_size: Side of stored frames (reward-model resolution).
         video_size: Side of video frames.
         device: Torch device of the buffer and the models.
-        sac_batch_size: SAC minibatch size.
     """
 
     seed: int
@@ -250,7 +249,6 @@ class RunInfo:
     frame_size: int
     video_size: int
     device: torch.device
-    sac_batch_size: int
 
 
 class RunHooks(Protocol):

@@ -125,7 +125,6 @@ class Trainer:
             self.config.frame_size,
             self.config.video_size,
             self.device,
-            self.config.sac.batch_size,
         )
         stream = np.random.default_rng([self.config.seed, zlib.crc32(name.encode())])
         return RunContext(name, config, info, self.spec, BufferView(self.buffer), self.run_dir, stream, self)
