@@ -260,7 +260,7 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
     if summary.get("offline_stand_ins"):
         print(
             f"  NOTE: offline stand-ins were used for the {' and the '.join(summary['offline_stand_ins'])} "
-            "(no API model); see README 'Offline stand-ins'.",
+            "(no API model); see docs/offline-stand-ins.md.",
             file=sys.stderr,
         )
 
