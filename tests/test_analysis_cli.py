@@ -44,3 +44,36 @@ def test_report_renders_table_and_png(tmp_path, capsys):
 def test_bad_kl_weights_is_one_clear_error(capsys):
     assert main(["rrm", "--kl-weights", "five"]) == 2
     assert "--kl-weights" in capsys.readouterr().err
+
+
+def test_rrm_grid_prints_one_row_per_alpha_and_tau(monkeypatch, capsys):
+    from corerl.analysis import standalone
+
+    real = standalone.collect  # 2 short episodes per buffer (the sweep-into expert succeeds by step ~45)
+    monkeypatch.setattr(
+        standalone, "collect", lambda task, episodes, seed, **kw: real(task, 2, seed, episode_length=100, **kw)
+    )
+    argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "20", "--kl-weights", "0,5"]
+    argv += ["--temperatures", "1,0.1", "--seeds", "0,1", "--rrm.max-epochs", "1", "--rrm.members", "1"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "| α | τ | ρ (mean ± std) | n | train accuracy |" in out and "seeds 0,1" in out
+    rows = re.findall(
+        r"^\| (\S+) \| (\S+) \| (-?\d\.\d{3}) ± (\d\.\d{3}) \| (\d+) \| (\d\.\d{3}) ± \d\.\d{3} \|$", out, re.M
+    )
+    assert [(a, t) for a, t, *_ in rows] == [("0", "1"), ("0", "0.1"), ("5", "1"), ("5", "0.1")]
+    assert all(n == "2" for *_, n, _ in rows)
+    assert rows[0][2:] == rows[1][2:]  # alpha 0: no KL term, so tau changes nothing
+
+
+@pytest.mark.parametrize("bad", ["1,0", "", "0.1,-1", "one", "1,,0.1"])
+def test_bad_temperatures_are_one_clear_error_before_any_work(bad, monkeypatch, capsys):
+    from corerl.analysis import standalone
+
+    monkeypatch.setattr(standalone, "collect", lambda *a, **k: pytest.fail("work started"))
+    assert main(["rrm", "--temperatures", bad, "--seeds", "0,1"]) == 2
+    err = capsys.readouterr().err
+    assert "--temperatures" in err and err.count("\n") == 1
+    assert main(["rrm", "--seeds", "0,x"]) == 2 and "--seeds" in capsys.readouterr().err
+    assert main(["rrm", "--rrm.importance-temperature", "0"]) == 2
+    assert "--rrm.importance-temperature must be > 0" in capsys.readouterr().err

@@ -191,3 +191,32 @@ def test_resume_of_an_old_checkpoint_exits_2_with_one_line(tmp_path, capsys):
     assert main(["train", "--resume", str(run)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "format 2" in err[0]
+
+
+@pytest.mark.parametrize("method", ["core", "rl-vlm-f"])
+def test_replacing_ground_truth_progress_by_noise_changes_no_decision(method, tmp_path, monkeypatch):
+    """Progress reaches only logs and analyses: with it replaced by noise, the F_c choice, every label and the
+    trained policy are the same (the simulated VLM reads the shown frames, F_c reads task success)."""
+    import sqlite3
+
+    from corerl.tasks.metaworld import MetaWorldTask
+
+    config = _smoke(method=method, steps=600)
+    honest = Trainer(config, tmp_path / "honest")
+    honest.run()
+    noise = np.random.default_rng(0)
+    monkeypatch.setattr(MetaWorldTask, "progress", lambda self, obs, info: float(noise.uniform()))
+    noisy = Trainer(config, tmp_path / "noisy")
+    noisy.run()
+    assert not np.array_equal(honest.buffer.progress[:600], noisy.buffer.progress[:600])  # the noise did arrive
+
+    def labels(trainer):
+        with sqlite3.connect(trainer.run_dir / "preferences.sqlite") as db:
+            return db.execute("SELECT * FROM labels ORDER BY seq").fetchall()
+
+    assert labels(honest) == labels(noisy) and len(labels(honest)) > 0
+    if method == "core":
+        a, b = honest.modules["formal"], noisy.modules["formal"]
+        assert a.fc_scores == b.fc_scores and a.search.best_program.source == b.search.best_program.source
+    for a, b in zip(honest.sac.actor.parameters(), noisy.sac.actor.parameters(), strict=True):
+        assert torch.equal(a, b)

@@ -118,20 +118,28 @@ def test_class_weights_and_stratified_batches():
     assert sorted(np.concatenate(batches).tolist()) == list(range(8))
 
 
-def _segment(progress):
-    progress = np.asarray(progress, dtype=np.float64)
-    n = len(progress)
-    return Segment(0, 0, np.zeros((n, 3), np.float32), np.zeros((n, 2), np.float32), progress, np.zeros(n))
+def _segment(completion, task="metaworld/sweep-into"):
+    """Steps whose frames show the given visible completions (the cube at that share of the way to the hole)."""
+    from corerl.tasks.visible import visible_state
+
+    view = visible_state(task)
+    completion = np.asarray(completion, dtype=np.float64)
+    n = len(completion)
+    obs = np.zeros((n, 39), np.float32)
+    obs[:, 36:39] = [0.0, 0.84, 0.02]
+    obs[:, 4:7] = obs[:, 36:39] + np.outer(view.start - completion * (view.start - view.done), [1.0, 0.0, 0.0])
+    obs[:, :4] = np.random.default_rng(0).uniform(-1, 1, (n, 4))  # the hidden arm: never read
+    return Segment(0, 0, obs, np.zeros((n, 4), np.float32), None, np.zeros(n))
 
 
-def test_simulated_rater_bins_true_progress_with_boundary_noise():
+def test_simulated_rater_bins_the_shown_frames_visible_completion_with_boundary_noise():
     assert [true_rating(p, 2) for p in (0.0, 0.49, 0.5, 1.0)] == [0, 0, 1, 1]
     assert [true_rating(p, 3) for p in (0.1, 0.5, 0.99)] == [0, 1, 2]
     progress = np.random.default_rng(1).uniform(size=2000)
     segments = [_segment([p]) for p in progress]
-    exact = SimulatedRater(RatingConfig(noise=0.0), 0).rate(segments)
+    exact = SimulatedRater(RatingConfig(noise=0.0), 0, "metaworld/sweep-into").rate(segments)
     assert exact == [true_rating(p, 2) for p in progress]
-    noisy = np.array(SimulatedRater(RatingConfig(noise=0.15), 0).rate(segments))
+    noisy = np.array(SimulatedRater(RatingConfig(noise=0.15), 0, "metaworld/sweep-into").rate(segments))
     truth = np.array(exact)
     accuracy = (noisy == truth).mean()
     assert 0.75 < accuracy < 0.95
@@ -141,15 +149,15 @@ def test_simulated_rater_bins_true_progress_with_boundary_noise():
 
 def test_simulated_similarity_has_the_configured_rank_correlation():
     progress = np.random.default_rng(2).uniform(size=4000)
-    scores = SimulatedSimilarity(0.3, 0).scores(_segment(progress))
+    scores = SimulatedSimilarity(0.3, 0, "metaworld/sweep-into").scores(_segment(progress))
     assert spearmanr(scores, progress).statistic == pytest.approx(0.3, abs=0.04)
 
 
 def test_prefvlm_without_a_checkpoint_names_the_flag(tmp_path, capsys):
     with pytest.raises(ConfigError, match="--similarity.checkpoint"):
-        similarity_teacher(SimilarityConfig(scorer="checkpoint"), 0)
+        similarity_teacher(SimilarityConfig(scorer="checkpoint"), 0, task_name="metaworld/sweep-into")
     with pytest.raises(ConfigError, match="human"):
-        similarity_teacher(SimilarityConfig(human_finetune=True), 0)
+        similarity_teacher(SimilarityConfig(human_finetune=True), 0, task_name="metaworld/sweep-into")
     code = main(
         ["train", "--preset", "smoke", "--method", "prefvlm", "--similarity.scorer", "checkpoint", "--out",
          str(tmp_path / "r")]
@@ -195,8 +203,9 @@ def test_each_baseline_runs_offline_and_reports_its_labels(method, tmp_path):
     assert summary["images_queried"] == budget * per_label
     assert summary["images_sent"] == 0 and summary["tokens"] == 0 and summary["cost_usd"] == 0.0
     rows = list(csv.DictReader((tmp_path / method / "metrics.csv").open()))
-    # the learned reward reaches the episode rows: 0 is the untrained model's value, the first session is at 400
-    assert [int(r["step"]) for r in rows] == [500, 1000] and all(float(r["residual_return"]) != 0.0 for r in rows)
+    # the learned reward reaches the episode rows: 0 is the untrained model's value (the simulated VLM sees little
+    # happen under random actions, so the first session may bring no comparable label; the run's end has some)
+    assert [int(r["step"]) for r in rows] == [500, 1000] and float(rows[-1]["residual_return"]) != 0.0
     assert all(r["formal_return"] == "" for r in rows)
 
 
@@ -204,7 +213,7 @@ def test_rl_vlm_f_and_prefvlm_use_their_own_budgets_and_models(tmp_path):
     rl = Trainer(_smoke("rl-vlm-f"), tmp_path / "a")
     assert rl.modules["residual"].model.kl_weight == 0.0 and rl.modules["residual"].sampler.length == 1
     assert rl.modules["residual"].teacher.name == "simulated-vlm-image"
-    assert rl.modules["residual"].teacher.config.correct == 0.416
+    assert rl.modules["residual"].teacher.frames == 1  # one frame per image
     pv = Trainer(_smoke("prefvlm"), tmp_path / "b")
     assert pv.buffer.frames is None and pv.buffer.sim_states is not None  # a state reward model: no frames
     assert pv.modules["residual"].model.architecture == "mlp"

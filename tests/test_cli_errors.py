@@ -66,7 +66,7 @@ def _unused_port() -> int:
         (["--prefvlm.max-feedback", "-1"], "--prefvlm.max-feedback must be >= 0"),
         (["--sac.lr", "nan"], "--sac.lr must be a finite number"),
         (["--sac.gamma", "1.5"], "--sac.gamma must be in (0, 1]"),
-        (["--teacher.correct", "0.9"], "--teacher.correct"),
+        (["--teacher.depth-weight", "1.5"], "--teacher.depth-weight must be in [0, 1]"),
         (["--teacher.provider.base-url", "ftp://example.org"], "--teacher.provider.base-url must be"),
         (["--rating.classes", "4"], "--rating.classes: unknown value 4; valid: 2, 3"),
         (["--rrm.architecture", "vit"], "valid: cnn, resnet18, mlp"),

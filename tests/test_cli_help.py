@@ -76,12 +76,13 @@ def test_help_lists_the_choices_and_describes_the_presets(capsys):
         assert doc in text
     assert set(PRESET_DOCS) == set(PRESETS)
     assert "--rrm.architecture {cnn,resnet18,mlp}" in text and "--rating.classes {2,3}" in text
+    assert "--scene.start {near,metaworld}" in text
 
 
 def test_help_is_short_and_fits_the_terminal(monkeypatch, capsys):
     monkeypatch.setenv("COLUMNS", "80")
     lines = _help_of(capsys).splitlines()
-    assert len(lines) < 500
+    assert len(lines) < 560
     assert max(map(len, lines)) <= 80
     n_flags = sum(not dataclasses.is_dataclass(s.kind) for s in field_specs(TrainConfig).values())
     assert n_flags > 10

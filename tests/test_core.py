@@ -37,7 +37,8 @@ def test_core_run_folder_holds_programs_labels_curves_summary(tmp_path):
 
 
 def test_residual_column_is_relabelled_within_the_clip(tmp_path):
-    trainer = Trainer(_smoke(steps=500), tmp_path / "r")
+    # the scripted (oracle) teacher: its labels train a non-zero residual reward from random-action segments
+    trainer = Trainer(_smoke(steps=500, teacher={"teacher": "scripted"}), tmp_path / "r")
     trainer.run()
     column = trainer.buffer.rewards[: trainer.buffer.size, trainer.buffer.reward_index("residual")]
     assert column.abs().max() <= 0.5 and column.abs().sum() > 0

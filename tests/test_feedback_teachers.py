@@ -6,7 +6,7 @@ import pytest
 from corerl.analysis.labels import label_stats
 from corerl.config import ProviderConfig, TeacherConfig
 from corerl.feedback.client import ChatClient
-from corerl.feedback.teachers import ScriptedTeacher, SimulatedVLM, VideoVLMTeacher, true_label
+from corerl.feedback.teachers import ScriptedTeacher, SimulatedVLM, VideoVLMTeacher
 from corerl.interface import BufferView
 from corerl.rollouts import collect
 from corerl.segments import UniformSampler, valid_starts
@@ -20,14 +20,6 @@ def seg(progress, reward=None):
     n = len(progress)
     reward = progress if reward is None else np.asarray(reward, dtype=np.float64)
     return Segment(0, 0, np.zeros((n, 39), np.float32), np.zeros((n, 4), np.float32), progress, reward)
-
-
-def synthetic_pairs(n, rng, length=20):
-    pairs = []
-    for i in range(n):
-        a, b = rng.uniform(0, 1, 2) * (rng.uniform() < 0.8)  # 20 % of pairs both at progress 0 (ties)
-        pairs.append(SegmentPair(seg(np.linspace(a, a + 0.05, length)), seg(np.linspace(b, b + 0.05, length)), str(i)))
-    return pairs
 
 
 def test_importance_weights_interpolate_then_softmax():
@@ -44,31 +36,98 @@ def test_preference_rejects_bad_labels():
         Preference(1.0, np.array([0.5, 0.6]), None, "x")
 
 
-@pytest.mark.parametrize("rates", [(0.515, 0.150), (0.416, 0.156)], ids=["video", "image"])
-def test_simulated_vlm_reproduces_configured_rates(rates):
-    correct, incorrect = rates
-    config = TeacherConfig(correct=correct, incorrect=incorrect)
-    teacher = SimulatedVLM(config, seed=0)
-    pairs = synthetic_pairs(3000, np.random.default_rng(0))
-    labels = []
-    for k in range(0, len(pairs), 20):
-        labels += teacher.label(pairs[k : k + 20])
-    stats = label_stats(pairs, labels)
-    assert stats["correct_pct"] == pytest.approx(100 * correct, abs=2.5)
-    assert stats["incorrect_pct"] == pytest.approx(100 * incorrect, abs=2.5)
-    assert stats["score_spearman"] == pytest.approx(0.48, abs=0.04)
-    # errors concentrate on near-ties: the closest quarter of answered pairs is wrong far more often than the rest
-    answered = [
-        (abs(p.second.progress.mean() - p.first.progress.mean()), lab.y != true_label(p))
-        for p, lab in zip(pairs, labels, strict=True)
-        if lab.comparable and true_label(p) != 0.5
-    ]
-    answered.sort()
-    quarter = len(answered) // 4
-    close_err = np.mean([w for _, w in answered[:quarter]])
-    far_err = np.mean([w for _, w in answered[-quarter:]])
-    assert close_err > 2 * far_err
-    assert all(lab.source == "simulated-vlm-video" and lab.w0.sum() == pytest.approx(1) for lab in labels)
+def _sweep_segment(cube_y, hand_x=0.0, length=20, reward=None):
+    """A sweep-into segment: the cube moves along y from cube_y[0] to cube_y[1] towards the hole at y = 0.84."""
+    obs = np.zeros((length, 39), np.float32)
+    obs[:, 0] = hand_x  # the hidden hand
+    obs[:, 1] = np.linspace(0.5, 0.7, length)
+    obs[:, 4:7] = np.stack([np.zeros(length), np.linspace(*cube_y, length), np.full(length, 0.02)], 1)
+    obs[:, 36:39] = [0.0, 0.84, 0.02]
+    env = np.zeros(length) if reward is None else reward
+    return Segment(0, 0, obs, np.zeros((length, 4), np.float32), None, env)
+
+
+def _sweep_teacher(seed=0, **changes):
+    return SimulatedVLM(TeacherConfig(**changes), seed, "metaworld/sweep-into")
+
+
+def test_simulated_vlm_sees_no_hidden_arm_and_answers_identical_frames_with_no_preference():
+    teacher = _sweep_teacher()
+    rng = np.random.default_rng(0)
+    pairs = []
+    for i in range(200):
+        y0, y1 = sorted(rng.uniform(0.55, 0.8, 2))
+        first = _sweep_segment((y0, y1), hand_x=0.0)
+        second = _sweep_segment((y0, y1), hand_x=rng.uniform(-0.3, 0.3))  # only the invisible arm differs
+        second.obs[:, 1:3] += rng.uniform(-0.2, 0.2, 2).astype(np.float32)
+        pairs.append(SegmentPair(first, second, str(i)))
+    labels = teacher.label(pairs)
+    assert all(lab.y == 0.5 for lab in labels)  # identical shown frames: never a preference
+    assert all(lab.scores[0] == lab.scores[1] for lab in labels)
+
+
+def test_simulated_vlm_reads_only_the_shown_frames():
+    teacher = _sweep_teacher()
+    first, second = _sweep_segment((0.6, 0.62)), _sweep_segment((0.6, 0.80))
+    base = teacher.label([SegmentPair(first, second, "a")])[0]
+    assert base.y == 1.0  # the cube of clip B ends much closer to the hole
+    for k in (1, 5, 12, 18):  # frames 0, 10 and 19 are shown (3 per clip)
+        changed = _sweep_segment((0.6, 0.80))
+        changed.obs[k, 4:7] = [0.3, 0.5, 0.02]
+        again = teacher.label([SegmentPair(first, changed, "a")])[0]
+        assert (again.y, again.scores) == (base.y, base.scores)
+    changed = _sweep_segment((0.6, 0.80))
+    changed.obs[-1, 4:7] = [0.3, 0.5, 0.02]  # the last shown frame: the cube far from the hole
+    assert teacher.label([SegmentPair(first, changed, "a")])[0].y != 1.0
+
+
+def test_simulated_vlm_follows_the_prompt_rules():
+    teacher = _sweep_teacher(noise_scale=0.0, score_noise=0.0)
+    # both clips look like the start: no preference, whatever happens in the hidden arm
+    untouched = SegmentPair(_sweep_segment((0.56, 0.56)), _sweep_segment((0.55, 0.55), hand_x=0.2), "u")
+    assert teacher.label([untouched])[0].y == 0.5
+    # a difference below the perceptual threshold: no preference; above it: the clip that gets further
+    near = SegmentPair(_sweep_segment((0.6, 0.700)), _sweep_segment((0.6, 0.703)), "n")
+    assert teacher.label([near])[0].y == 0.5
+    far = SegmentPair(_sweep_segment((0.6, 0.80)), _sweep_segment((0.6, 0.66)), "f")
+    label = teacher.label([far])[0]
+    assert label.y == 0.0
+    # its scores are the perceived completion of the shown frames: rising along clip A, rounded to 0.1
+    assert list(label.scores[0]) == sorted(label.scores[0]) and label.scores[0][-1] > label.scores[0][0]
+    assert all(abs(10 * s - round(10 * s)) < 1e-9 for s in label.scores[0])
+
+
+def test_simulated_vlm_depth_confusion_makes_a_cube_beside_the_hole_look_in_it():
+    from corerl.tasks.visible import visible_state
+
+    view = visible_state("metaworld/sweep-into")
+    sight = view.line_of_sight()
+    beside = np.zeros((20, 39), np.float32)
+    beside[:, 36:39] = [0.0, 0.84, 0.02]
+    beside[:, 4:7] = beside[:, 36:39] + 0.1 * sight  # 10 cm from the hole, along the line of sight
+    across = beside.copy()
+    side = np.cross(sight, [0.0, 0.0, 1.0])
+    across[:, 4:7] = across[:, 36:39] + 0.1 * side / np.linalg.norm(side)  # 10 cm across it
+    pair = SegmentPair(Segment(0, 0, across, np.zeros((20, 4)), None, np.zeros(20)),
+                       Segment(0, 0, beside, np.zeros((20, 4)), None, np.zeros(20)), "d")  # fmt: skip
+    assert _sweep_teacher(noise_scale=0.0).label([pair])[0].y == 1.0  # the one along the line of sight looks done
+    assert _sweep_teacher(noise_scale=0.0, confusions=False).label([pair])[0].y == 0.5  # equally far, truly
+
+
+def test_simulated_vlm_shares_are_not_forced_and_differ_by_task():
+    shares = {}
+    for task in ("metaworld/sweep-into", "metaworld/button-press"):
+        buffer = collect(task, 8, 0, episode_length=200)
+        view = BufferView(buffer)
+        from corerl.truth import GroundTruth
+
+        truth = GroundTruth(buffer)
+        pairs = [truth.pair(p) for p in UniformSampler(20, np.random.default_rng(1)).sample(view, 300)]
+        stats = label_stats(pairs, SimulatedVLM(TeacherConfig(), 0, task).label(pairs))
+        shares[task] = (stats["correct_pct"], stats["incorrect_pct"], stats["no_preference_pct"])
+        assert sum(shares[task]) == pytest.approx(100.0)
+    a, b = shares.values()
+    assert max(abs(x - y) for x, y in zip(a, b, strict=True)) > 5.0, shares
 
 
 def test_scripted_teacher_rules():

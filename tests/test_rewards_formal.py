@@ -261,3 +261,64 @@ def test_formal_reward_that_fails_twice_ends_the_run(caplog):
         source(idx)
     assert caplog.text.count("retrying once") == 1
     program.close()
+
+
+@pytest.mark.parametrize("value", [3.0, -3.0])
+def test_formal_reward_clips_a_program_outside_the_clip_instead_of_rejecting_it(value):
+    program = compile_reward_program(
+        f"def reward_function(observation, action, target_pos):\n    return {value}, {{'a': {value}}}\n"
+    )
+    source, idx = _formal_source_over(program)
+    np.testing.assert_array_equal(source(idx), [np.sign(value) * 0.5] * 6)  # exactly +-clip
+    program.close()
+
+
+@pytest.mark.parametrize("style", ["core", "eureka", "text2reward"])
+def test_llm_prompts_state_the_clip_that_is_used(style):
+    spec = task_spec("metaworld/drawer-open")
+    best = "def reward_function(observation, action, target_pos):\n    return 0, {}"
+    feedback = PolicyFeedback(10, {"reach": (0.5, 0.2, 0.0)}, 0.1)
+    for clip, stated in ((0.5, "[-0.5, 0.5]"), (1.0, "[-1, 1]")):
+        first = LLMProposer(client=None, style=style, clip=clip).messages(spec, None, None)
+        assert stated in first[0]["content"]  # the system prompt
+        assert "larger values are clipped to this range" in first[0]["content"]
+        assert "return reward, {}" in first[0]["content"]  # its literal braces survive .format
+        later = LLMProposer(client=None, style=style, clip=clip).messages(spec, best, feedback)
+        if style != "text2reward":
+            assert stated in later[2]["content"]  # the feedback prompt restates it
+        if clip == 0.5:
+            # the only "[-1, 1]" left is the action range of the task's reward info, not a reward range
+            text = "\n".join(m["content"] for m in later).replace("The action range is [-1, 1].", "")
+            text = text.replace("-d action in [-1, 1]", "")  # Eureka's description of the action
+            assert "[-1, 1]" not in text and "{clip}" not in text
+    with pytest.raises(ValueError, match="clip"):
+        LLMProposer(client=None, clip=0.0)
+
+
+def test_a_program_returning_3_trains_with_a_clipped_formal_reward_instead_of_ending_the_run(tmp_path):
+    from corerl.config import apply_overrides, preset
+    from corerl.train import Trainer
+    from tests.fake_openai import FakeOpenAI
+
+    server = FakeOpenAI(lambda body: const(3.0).replace("{}", "{'a': 3.0}"))
+    try:
+        provider = {"provider": "vllm", "base_url": server.url, "model": "m", "backoff_s": 0.01}
+        config = apply_overrides(
+            preset("smoke"),
+            {"task": "metaworld/drawer-open", "method": "frm", "steps": 500,
+             "frm": {"proposer": "llm", "provider": provider, "init_steps": 0}},
+        )  # fmt: skip
+        trainer = Trainer(config, tmp_path / "r")
+        summary = trainer.run()
+    finally:
+        server.close()
+    assert "[-0.5, 0.5]" in server.requests[0]["messages"][0]["content"]  # the prompt states frm.clip
+    assert summary["formal_searches"] == 2 and summary["formal_best"] is not None
+    rows = [json.loads(x) for x in (tmp_path / "r" / "formal" / "search.jsonl").read_text().splitlines()]
+    assert all(r["status"] == "ok" for r in rows if "status" in r)  # never rejected for its range
+    column = trainer.buffer.rewards[: trainer.buffer.size, trainer.buffer.reward_index("formal")]
+    assert trainer.buffer.size == 500 and column.min() == column.max() == 0.5
+    metrics = (tmp_path / "r" / "metrics.csv").read_text().splitlines()
+    header, last = metrics[0].split(","), metrics[-1].split(",")
+    episode_steps = 500  # one MetaWorld episode: its formal return is 0.5 per step
+    assert float(last[header.index("formal_return")]) == pytest.approx(0.5 * episode_steps)

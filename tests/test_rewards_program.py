@@ -126,7 +126,6 @@ RUNTIME = {
     ),
     "nan": (code("return float('nan'), {}"), "not finite"),
     "inf component": (code("return 0.0, {'a': np.inf}"), "not finite"),
-    "out of range": (code("return 5.0, {'a': 5.0}"), r"\[-1, 1\]"),
     "components do not sum": (code("return 0.5, {'a': 0.1, 'b': 0.1}"), "do not sum"),
     "wrong return type": (code("return 0.5"), "must return"),
     "exception": (code("x = observation[0] / 0 if False else observation[100000]\nreturn 0.0, {}"), "IndexError"),
@@ -157,6 +156,35 @@ def test_broken_code_is_killed_or_rejected_with_a_reason(name):
     with pytest.raises(RewardProgramError, match=reason):
         program(*batch(8))
     assert time.monotonic() - start < 10
+    program.close()
+
+
+@pytest.mark.parametrize(
+    ("body", "total", "components"),
+    [("return 3.0, {'a': 2.0, 'b': 1.0}", 3.0, {"a": 2.0, "b": 1.0}), ("return -3.0, {}", -3.0, {})],
+)
+def test_a_total_outside_any_clip_is_accepted_and_returned_unclipped(body, total, components):
+    # the sandbox never rejects a program for its range: the clip belongs to the method (frm.clip, codegen.clip)
+    program = compile_reward_program(code(body), SandboxLimits(cpu_s=2, wall_s=4, memory_mb=1024))
+    out, parts = program(*batch(8))
+    np.testing.assert_array_equal(out, [total] * 8)
+    assert {k: v.tolist() for k, v in parts.items()} == {k: [v] * 8 for k, v in components.items()}
+    program.close()
+
+
+@pytest.mark.parametrize(
+    ("body", "reason"),
+    [
+        ("return float('nan'), {}", "total reward is not finite"),
+        ("return 3.0, {'a': float('nan')}", "component 'a' is not finite"),
+        ("return 3.0, {'a': 1.0, 'b': 1.0}", "components do not sum to the total"),
+        ("return np.ones(7) * 3.0, {}", "shape|broadcast"),
+    ],
+)
+def test_non_finite_misshapen_or_unsummed_outputs_are_still_rejected(body, reason):
+    program = compile_reward_program(code(body), SandboxLimits(cpu_s=2, wall_s=4, memory_mb=1024))
+    with pytest.raises(RewardProgramError, match=reason):
+        program(*batch(8))
     program.close()
 
 

@@ -77,8 +77,9 @@ def _expert_rollout(task, max_steps=500):
 
 
 @pytest.mark.parametrize("name", sorted(PAPER_DESCRIPTIONS))
-def test_progress_rises_along_expert_rollouts_and_is_one_only_on_success(name):
-    task = make_task(name, seed=0)
+@pytest.mark.parametrize("start", ["near", "metaworld"])
+def test_progress_rises_along_expert_rollouts_and_is_one_only_on_success(name, start):
+    task = make_task(name, seed=0, start=start)
     rhos = []
     for _ in range(4):
         progress, success = _expert_rollout(task)
@@ -96,3 +97,33 @@ def test_random_actions_make_little_progress():
     task.reset()
     progress = [task.step(rng.uniform(-1, 1, 4).astype(np.float32)).progress for _ in range(500)]
     assert max(progress) < 0.5
+
+
+def _gripper_scene_contacts(task) -> int:
+    m, d = task.env.model, task.env.data
+    robot = task._in_robot[m.geom_bodyid]
+    return sum(robot[c.geom1] != robot[c.geom2] for c in d.contact[: d.ncon])
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_DESCRIPTIONS))
+def test_paper_start_state_puts_the_gripper_near_the_untouched_object(name):
+    near, own = make_task(name, seed=3), make_task(name, seed=3, start="metaworld")
+    for _ in range(3):
+        obs_near, obs_own = near.reset(), own.reset()
+        # the same episode: objects and goal exactly where MetaWorld placed them, at rest
+        np.testing.assert_allclose(obs_near[4:18], obs_own[4:18], atol=1e-9)
+        np.testing.assert_allclose(obs_near[36:], obs_own[36:], atol=1e-9)
+        d_near = np.linalg.norm(near.env.tcp_center - obs_near[4:7])
+        d_own = np.linalg.norm(own.env.tcp_center - obs_own[4:7])
+        assert d_near <= 0.16 and d_near < 0.8 * d_own, (d_near, d_own)
+        assert _gripper_scene_contacts(near) == 0
+        # nothing is pushed: the object moves in the first step no more than from MetaWorld's start (the hammer
+        # settles on the table either way)
+        drift_near = np.abs(near.step(np.zeros(4, dtype=np.float32)).observation[4:7] - obs_near[4:7]).max()
+        drift_own = np.abs(own.step(np.zeros(4, dtype=np.float32)).observation[4:7] - obs_own[4:7]).max()
+        assert drift_near <= drift_own + 1e-3, (drift_near, drift_own)
+
+
+def test_unknown_start_state_is_refused():
+    with pytest.raises(ValueError, match="start state"):
+        make_task("metaworld/drawer-open", 0, start="far")

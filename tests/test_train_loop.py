@@ -37,7 +37,10 @@ def test_sac_never_samples_a_transition_whose_rewards_are_pending(tmp_path):
 
 
 def test_relabel_covers_the_wrapped_ring(tmp_path):
-    trainer = Trainer(_smoke(method="rrm", steps=1000, buffer_capacity=300), tmp_path / "r")
+    # the scripted (oracle) teacher: random actions rarely move anything the simulated VLM could see, and this
+    # test needs a trained (non-zero) residual reward
+    config = _smoke(method="rrm", steps=1000, buffer_capacity=300, teacher={"teacher": "scripted"})
+    trainer = Trainer(config, tmp_path / "r")
     summary = trainer.run()
     buf = trainer.buffer
     assert buf.size == buf.capacity == 300 and buf.pos == 1000 % 300  # the ring wrapped three times

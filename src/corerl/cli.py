@@ -65,15 +65,48 @@ def _cmd_frm(args: argparse.Namespace) -> None:
     print("chosen program:\n" + tail["best_source"])
 
 
+def _number_list(text: str, option: str, kind: type = float, low: float = 0.0, open_low: bool = False) -> list:
+    """``text`` as comma-separated numbers of ``kind``, each >= ``low`` (> with ``open_low``); ConfigError else."""
+    import math
+
+    bound = ("integers " if kind is int else "numbers ") + (f"> {low:g}" if open_low else f">= {low:g}")
+    try:
+        values = [kind(part) for part in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"{option} must be comma-separated {bound}, got {text!r}") from None
+    for value in values:
+        if not math.isfinite(value) or value < low or (open_low and value == low):
+            raise ConfigError(f"{option} must be comma-separated {bound}, got {text!r}")
+    return values
+
+
 def _cmd_rrm(args: argparse.Namespace) -> None:
-    from corerl.analysis.standalone import run_rrm
+    from corerl.analysis.standalone import rrm_grid_table, run_rrm, run_rrm_grid
 
     teacher = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
     residual = apply_overrides(ResidualConfig(), dotted(args, "rrm."), "rrm.")
-    try:
-        alphas = [float(a) for a in args.kl_weights.split(",")]
-    except ValueError:
-        raise ConfigError(f"--kl-weights must be comma-separated numbers, got {args.kl_weights!r}") from None
+    alphas = _number_list(args.kl_weights, "--kl-weights")
+    if args.temperatures is not None and getattr(args, "rrm.importance_temperature") is not None:
+        raise ConfigError("give --temperatures or --rrm.importance-temperature, not both")
+    taus = [residual.importance_temperature]
+    if args.temperatures is not None:
+        taus = _number_list(args.temperatures, "--temperatures", open_low=True)
+    if args.temperatures is not None or args.seeds is not None:
+        seeds = [args.seed] if args.seeds is None else _number_list(args.seeds, "--seeds", int)
+        grid = run_rrm_grid(
+            args.task, args.pairs, alphas, taus, seeds, teacher, residual, args.frame_size, args.episodes, out=args.out
+        )
+
+        def span(values: list[int]) -> str:
+            return f"{min(values)}" if min(values) == max(values) else f"{min(values)}-{max(values)}"
+
+        print(
+            f"{args.task}: {span(grid['labels'])} labels per seed, teacher {teacher.teacher}, "
+            f"seeds {','.join(map(str, seeds))}; Spearman rho with true progress along held-out successful expert "
+            f"trajectories ({span(grid['test_trajectories'])} per seed), mean ± std over seeds"
+        )
+        print(rrm_grid_table(grid["rows"]))
+        return
     result = run_rrm(
         args.task, args.pairs, alphas, args.seed, teacher, residual, args.frame_size, args.episodes, out=args.out
     )
@@ -81,9 +114,10 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
         f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}, "
         f"{result['test_trajectories']} held-out successful expert trajectories"
     )
-    for alpha, r in result["rho"].items():
+    for (alpha, tau), r in result["rho"].items():
         print(
-            f"alpha {alpha:g}: Spearman rho with true progress along expert trajectories {r['spearman']:.3f} "
+            f"alpha {alpha:g}{f', tau {tau:g}' if tau != 1.0 else ''}: Spearman rho with true progress along expert "
+            f"trajectories {r['spearman']:.3f} "
             f"(train accuracy {r.get('accuracy', float('nan')):.3f} after {r['sessions']} training sessions)"
         )
     print("paper (Fig. 6, real VLM): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
@@ -144,10 +178,17 @@ def _cmd_teacher_stats(args: argparse.Namespace) -> None:
 
 def _cmd_tasks() -> None:
     from corerl.tasks import task_names, task_spec
+    from corerl.tasks.metaworld import start_offset
+    from corerl.tasks.visible import visible_state
 
     for name in task_names():
         spec = task_spec(name)
         print(f"{name:26s} {spec.title:13s} {spec.description}")
+        notes = [f"visible: {visible_state(name).quantity}"]
+        if name.startswith("metaworld/"):
+            x, y, z = start_offset(name)
+            notes.append(f"start: gripper at object + ({x:g}, {y:g}, {z:g}) m")
+        print(f"{'':41s}{'; '.join(notes)}")
 
 
 def _cmd_methods() -> None:

@@ -308,6 +308,20 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
     )
     _rollout_flags(rrm, pairs=500)
     rrm.add_argument("--kl-weights", default="5,0", help="comma-separated alphas to compare on the same labels")
+    rrm.add_argument(
+        "--temperatures",
+        default=None,
+        metavar="TAUS",
+        help="comma-separated importance temperatures tau to compare on the same labels, each with every alpha "
+        "(default: --rrm.importance-temperature); given, or with --seeds, prints one table row per (alpha, tau)",
+    )
+    rrm.add_argument(
+        "--seeds",
+        default=None,
+        metavar="SEEDS",
+        help="comma-separated seeds, each with its own rollouts and labels (instead of --seed); prints a table of "
+        "rho mean +- std over them per (alpha, tau)",
+    )
     rrm.add_argument("--frame-size", type=_int_at_least(8), default=48, help="frame side the reward model consumes")
     _add_section(rrm, ResidualConfig(), "rrm.", ResidualConfig.__doc__ or "")
     bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")

@@ -55,8 +55,8 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.generator = torch.Generator(device=self.device).manual_seed(config.seed)
-        self.task = make_task(config.task, config.seed)
-        self.eval_task = make_task(config.task, config.seed + EVAL_SEED_OFFSET)
+        self.task = make_task(config.task, config.seed, config.scene.start)
+        self.eval_task = make_task(config.task, config.seed + EVAL_SEED_OFFSET, config.scene.start)
         self.sac = SAC(self.spec.observation_dim, self.spec.action_dim, config.sac, self.device, self.generator)
         reward_names = tuple(dict.fromkeys((*self.spec.env_reward_names, *self.method.reward_weights)))
         needs_frames = self.method.needs_frames
@@ -138,7 +138,9 @@ class Trainer:
     def renderer(self):
         """A task instance used only to re-render saved states at full size (VLM queries, CLIP frames)."""
         if self._render_task is None:
-            self._render_task = make_task(self.config.task, self.config.seed + 2 * EVAL_SEED_OFFSET)
+            self._render_task = make_task(
+                self.config.task, self.config.seed + 2 * EVAL_SEED_OFFSET, self.config.scene.start
+            )
         return self._render_task
 
     def recent_indices(self, episodes: int) -> np.ndarray:
@@ -507,15 +509,15 @@ class _Setup:
         seed, run_dir = cfg.seed + 17, trainer.run_dir
         if kind == "similarity":
             task = trainer.renderer() if cfg.similarity.scorer == "checkpoint" else None
-            labeler = bt.similarity_teacher(cfg.similarity, seed, task)
+            labeler = bt.similarity_teacher(cfg.similarity, seed, task, task_name=cfg.task)
         else:
             task = trainer.renderer() if cfg.teacher.teacher == "vlm" else None
             if kind == "video":
-                labeler = make_teacher(cfg.teacher, seed, task, run_dir)
+                labeler = make_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task)
             elif kind == "image":
-                labeler = bt.image_teacher(cfg.teacher, seed, task, run_dir)
+                labeler = bt.image_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task)
             elif kind == "rating":
-                labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir)
+                labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir, task_name=cfg.task)
             else:
                 raise ConfigError(f"unknown labeler kind {kind!r}; valid: video, image, rating, similarity")
         return with_truth(labeler, trainer.truth)

@@ -81,19 +81,26 @@ class Preference:
         return self.y != NO_PREFERENCE
 
 
-def importance_weights(scores: np.ndarray | list[float], length: int) -> np.ndarray:
+def importance_weights(
+    scores: np.ndarray | list[float] | tuple[float, ...], length: int, temperature: float = 1.0
+) -> np.ndarray:
     """Per-frame completion scores -> importance weights over ``length`` steps (paper: interpolate, softmax).
 
     The ``n`` scores sit at evenly spaced steps ``0 .. length-1``; they are linearly interpolated to every step
-    and softmax-normalised.
+    and softmax-normalised: ``softmax(interp(scores) / temperature)`` (``temperature`` 1 = the paper; smaller
+    is more peaked).
     """
     scores = np.asarray(scores, dtype=np.float64)
     if scores.ndim != 1 or len(scores) == 0:
         raise ValueError("scores must be a non-empty 1-d sequence")
+    if not temperature > 0:
+        raise ValueError(f"temperature must be > 0, got {temperature}")
     if len(scores) == 1:
         dense = np.full(length, scores[0])
     else:
         dense = np.interp(np.arange(length), np.linspace(0, length - 1, len(scores)), scores)
+    if temperature != 1.0:
+        dense = dense / temperature
     e = np.exp(dense - dense.max())
     return e / e.sum()
 

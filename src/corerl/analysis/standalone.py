@@ -38,7 +38,8 @@ def label_rollout_pairs(
     vlm = teacher_config.teacher == "vlm"
     buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=vlm)
     truth = GroundTruth(buffer)
-    teacher = with_truth(make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out), truth)
+    teacher = make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out, task_name=task)
+    teacher = with_truth(teacher, truth)
     sampled = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(BufferView(buffer), pairs)
     sampled = [truth.pair(p) for p in sampled]  # the analyses compare answers with true progress
     labels = []
@@ -87,7 +88,7 @@ def run_frm(
     if proposer == "llm":
         out_dir = Path(out or ".")
         client = ChatClient(formal_config.provider, out_dir / "query_cache.sqlite", out_dir / "frm_requests.jsonl")
-        writer = LLMProposer(client)
+        writer = LLMProposer(client, clip=formal_config.clip)
     else:
         writer = OfflineProposer(seed)
     search = FormalRewardSearch(spec, writer, candidates, None if out is None else Path(out) / "formal")
@@ -122,12 +123,15 @@ def run_rrm(
     episodes: int = 20,
     test_episodes: int = 10,
     out: Path | None = None,
+    temperatures: list[float] | None = None,
 ) -> dict:
-    """Learn a residual reward per ``kl_weight`` on the same labels; Spearman rho along expert trajectories.
+    """Learn a residual reward per (``kl_weight``, tau) on the same labels; Spearman rho along expert trajectories.
 
     The labels arrive in sessions of ``residual_config.queries_per_session`` and the model trains after each on all
     labels so far (``max_epochs`` epochs at most), as in a training run, so that a 500-label measurement has the
     training a 500-label run gives its reward model. ``queries_per_session = 0`` trains once on all labels.
+    ``temperatures`` are importance temperatures tau (None = ``residual_config.importance_temperature``); the
+    results are in ``result["rho"][(kl_weight, tau)]``.
     """
     from corerl.analysis.reward_quality import reward_progress_spearman
     from corerl.rewards.residual import ResidualRewardModel
@@ -142,7 +146,9 @@ def run_rrm(
         "rho": {},
         "test_trajectories": len(expert_trajectories(test)),
     }
-    for kl in kl_weights:
+    if temperatures is None:
+        temperatures = [residual_config.importance_temperature]
+    for kl, tau in ((kl, tau) for kl in kl_weights for tau in temperatures):
         model = ResidualRewardModel(
             residual_config.members,
             frame_size,
@@ -154,6 +160,7 @@ def run_rrm(
             residual_config.early_stop_accuracy,
             "cpu",
             seed,
+            importance_temperature=tau,
         )
         session = residual_config.queries_per_session or max(len(items), 1)
         stats = {"pairs": 0}
@@ -161,5 +168,75 @@ def run_rrm(
             stats = model.train(items[:upto])
         stats["sessions"] = model.updates
         rho = reward_progress_spearman(lambda idx, m=model: m.reward(test.frames[idx]).numpy(), test)
-        results["rho"][kl] = {"spearman": rho, **stats}
+        results["rho"][(kl, tau)] = {"spearman": rho, **stats}
     return results
+
+
+def run_rrm_grid(
+    task: str,
+    labels: int,
+    kl_weights: list[float],
+    temperatures: list[float],
+    seeds: list[int],
+    teacher_config: TeacherConfig,
+    residual_config: ResidualConfig,
+    frame_size: int,
+    episodes: int = 20,
+    test_episodes: int = 10,
+    out: Path | None = None,
+) -> dict:
+    """:func:`run_rrm` per seed (its own rollouts, labels and held-out trajectories), aggregated per (alpha, tau).
+
+    Returns ``{"rows": [{"alpha", "tau", "rho_mean", "rho_std", "n", "accuracy_mean", "accuracy_std", "rhos"}],
+    "labels": [per seed], "comparable": [per seed], "test_trajectories": [per seed]}``; the std is over seeds
+    (``np.std``, as ``corerl report``).
+    """
+    per_seed = [
+        run_rrm(
+            task,
+            labels,
+            kl_weights,
+            seed,
+            teacher_config,
+            residual_config,
+            frame_size,
+            episodes,
+            test_episodes,
+            out,
+            temperatures=temperatures,
+        )
+        for seed in seeds
+    ]
+    rows = []
+    for kl, tau in ((kl, tau) for kl in kl_weights for tau in temperatures):
+        rhos = np.array([r["rho"][(kl, tau)]["spearman"] for r in per_seed], dtype=np.float64)
+        accs = np.array([r["rho"][(kl, tau)].get("accuracy", np.nan) for r in per_seed], dtype=np.float64)
+        rows.append(
+            {
+                "alpha": kl,
+                "tau": tau,
+                "rho_mean": float(np.mean(rhos)),
+                "rho_std": float(np.std(rhos)),
+                "n": len(rhos),
+                "accuracy_mean": float(np.mean(accs)),
+                "accuracy_std": float(np.std(accs)),
+                "rhos": rhos.tolist(),
+            }
+        )
+    return {
+        "rows": rows,
+        "labels": [r["labels"] for r in per_seed],
+        "comparable": [r["comparable"] for r in per_seed],
+        "test_trajectories": [r["test_trajectories"] for r in per_seed],
+    }
+
+
+def rrm_grid_table(rows: list[dict]) -> str:
+    """Markdown table of :func:`run_rrm_grid`'s rows: alpha, tau, rho mean +- std over seeds, n, train accuracy."""
+    lines = ["| α | τ | ρ (mean ± std) | n | train accuracy |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['alpha']:g} | {r['tau']:g} | {r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} "
+            f"| {r['accuracy_mean']:.3f} ± {r['accuracy_std']:.3f} |"
+        )
+    return "\n".join(lines)

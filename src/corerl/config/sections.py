@@ -69,6 +69,8 @@ RatingClasses = Literal[2, 3]
 RatingLoss = Literal["mae", "ce"]
 ScorerName = Literal["simulated", "checkpoint"]
 CodegenFeedback = Literal["critique", "human"]
+StartState = Literal["near", "metaworld"]
+InitStepsPer = Literal["candidate", "total"]
 
 TEACHERS: tuple[str, ...] = typing.get_args(TeacherName)
 """Valid ``teacher.teacher`` values (from the field's type)."""
@@ -162,22 +164,30 @@ class TeacherConfig:
     """Where preference labels come from (paper: a VLM; offline: a calibrated simulated VLM or B-Pref's teacher)."""
 
     teacher: TeacherName = "simulated"
-    """simulated (offline VLM stand-in from ground-truth progress), scripted (B-Pref), vlm (a real VLM)."""
+    """simulated (offline VLM stand-in that reads the shown frames' visible state), scripted (B-Pref's oracle
+    teacher on the benchmark's dense reward), vlm (a real VLM)."""
     frames_per_clip: Count = 3
     """Frames of each segment shown to the VLM (paper: 3)."""
-    correct: Share = 0.515
-    """Simulated VLM: share of correct labels on uniformly sampled pairs (paper Fig. 5, video level)."""
-    incorrect: Share = 0.150
-    """Simulated VLM: share of incorrect labels on uniformly sampled pairs."""
-    score_spearman: Correlation = 0.48
-    """Simulated VLM: Spearman rho of its per-frame completion scores with true progress (paper: 0.48)."""
-    score_clip_noise: Share = 0.8
-    """Simulated VLM: share of its score noise that is common to the frames of one clip (a VLM misjudges a clip
-    as a whole more than it misorders the clip's own frames)."""
-    max_no_preference: Share = 0.9
-    """Simulated VLM: chance of "no preference" for the closest pairs (falls with how different the clips are)."""
-    max_error: Share = 0.5
-    """Simulated VLM: chance of a wrong answer for the closest answered pairs (a coin flip)."""
+    noise_scale: NonNegative = 1.0
+    """Simulated VLM: multiplies each task's perception noise on its visible quantity (docs/offline-stand-ins.md;
+    calibrated once so that the standard teacher-stats mix lands near the paper's Fig. 5)."""
+    threshold_scale: NonNegative = 1.0
+    """Simulated VLM: multiplies each task's perceptual threshold, the smallest completion difference between two
+    clips it tells apart (below it: no preference)."""
+    not_started: Share = 0.05
+    """Simulated VLM: "no preference" when neither clip shows a frame past this completion (both look equally
+    incomplete, as the paper's prompt asks)."""
+    depth_weight: Share = 0.3
+    """Simulated VLM: a position offset along the camera's line of sight is perceived at this share of its length
+    (one view shows depth poorly; 1 = no such confusion)."""
+    confusions: bool = True
+    """Simulated VLM: apply each task's systematic confusion (depth, a dial turned the wrong way, a hammer resting
+    on the nail)."""
+    score_noise: NonNegative = 0.5
+    """Simulated VLM: extra noise (in completion) on the per-frame scores it writes, beyond the perception noise
+    its decision shares (an absolute score is harder to give than a comparison)."""
+    score_step: Annotated[float, Range(0, 1, open_low=True)] = 0.1
+    """Simulated VLM: its per-frame completion scores are rounded to this step (VLMs answer 0.3, 0.7, ...)."""
     beta: NonNegative = 0.0
     """Scripted teacher: Bradley-Terry rationality (0 = perfectly rational)."""
     gamma: Share = 1.0
@@ -205,7 +215,12 @@ class FormalConfig:
     update_every: Count = 25_000
     """M: steps between preference-alignment searches."""
     init_steps: Natural = 19_000
-    """Env steps of the task-completion (F_c) search before training, split evenly over the candidates."""
+    """Env steps of each short training of the task-completion (F_c) search before training (paper's "Initialize
+    Formal Reward Steps"; see ``init_steps_per``)."""
+    init_steps_per: InitStepsPer = "candidate"
+    """How init_steps is read: candidate (every candidate trains that long: 19k steps give a policy the time to
+    reach MetaWorld success, which F_c scores) or total (split evenly over the candidates: 4,750 steps each,
+    where success is rare and F_c rarely tells candidates apart)."""
     init_eval_episodes: Count = 3
     """Evaluation episodes that score each candidate of the F_c search."""
     feedback_episodes: Count = 10
@@ -238,6 +253,10 @@ class ResidualConfig:
     """cnn (RL-VLM-F's 4-layer CNN, MetaWorld), resnet18 (deformable tasks) or mlp (PEBBLE's state-action MLP)."""
     kl_weight: NonNegative = 5.0
     """alpha: weight of the importance-weight KL term (0 = rrm-no-imp)."""
+    importance_temperature: Positive = 1.0
+    """tau: the teacher's per-frame scores are divided by tau before their softmax, and the member's per-frame
+    rewards R by the same tau before theirs, so that the KL term can shape rewards within a segment (1 = the paper).
+    Applied when training; stored labels keep their tau = 1 weights (a label without scores keeps its weights)."""
     lr: Positive = 3e-4
     """Adam learning rate."""
     batch_size: Count = 32
@@ -279,7 +298,8 @@ class RatingConfig:
     stratified: bool = True
     """Minibatches keep the label set's class shares."""
     noise: NonNegative = 0.15
-    """Offline rater: standard deviation of the noise added to true progress before it is binned into a rating."""
+    """Offline rater: standard deviation of the noise added to the rated frame's visible completion before it is
+    binned into a rating."""
 
 
 @dataclass
@@ -312,12 +332,14 @@ class CodegenConfig:
 
     candidate_steps: Count = 4_750
     """Env steps of the short SAC training that scores each candidate (task completion, F_c); the paper gives no
-    value, this is CoRe's F_c budget per candidate (19000 / 4)."""
+    value: 19000 / 4, CoRe's row split over one search's candidates (5 searches of 4 at 19000 each would add 380k
+    steps)."""
     feedback: CodegenFeedback = "critique"
     """Text2Reward's feedback between rounds: critique (offline, written from success and progress statistics) or
     human (the terminal shows the rollout video's path and reads the feedback text)."""
     clip: Positive = 1.0
-    """The generated reward is clipped to [-clip, clip] (programs must return values in [-1, 1])."""
+    """The generated reward is clipped to [-clip, clip] (a program's output is clipped, never rejected for its
+    range)."""
 
 
 @dataclass
@@ -332,6 +354,15 @@ class ClipScoreConfig:
     """The baseline prompt b of the regularisation (the direction g - b is kept with weight alpha)."""
     image_size: Count = 224
     """Side of the frames rendered for the CLIP image encoder."""
+
+
+@dataclass
+class SceneConfig:
+    """How a task's episodes start (MetaWorld tasks; the deformable tasks have one start)."""
+
+    start: StartState = "near"
+    """near (the paper's start state: the gripper starts a few cm from the task's object, see ``corerl tasks``)
+    or metaworld (MetaWorld's own fixed hand position)."""
 
 
 def _baseline_rrm(**changes: Any) -> Any:
@@ -378,6 +409,8 @@ class TrainConfig:
     """torch device for networks and replay buffer (``cpu`` or ``cuda``)."""
     progress_bar: bool = True
     """Show a progress bar with steps/s, ETA and the latest success rate."""
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    """How episodes start."""
     sac: SACConfig = field(default_factory=SACConfig)
     """SAC settings."""
     teacher: TeacherConfig = field(default_factory=TeacherConfig)

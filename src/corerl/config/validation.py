@@ -20,7 +20,6 @@ from corerl.config.sections import (
     Range,
     SACConfig,
     SimilarityConfig,
-    TeacherConfig,
     TrainConfig,
 )
 from corerl.errors import ConfigError
@@ -167,14 +166,6 @@ def _relations(config: Any, prefix: str) -> None:
             f"{flag(prefix + 'log_std_min')} ({config.log_std_min}) must be below "
             f"{flag(prefix + 'log_std_max')} ({config.log_std_max})"
         )
-    if isinstance(config, TeacherConfig) and config.teacher == "simulated":
-        no_preference = 1 - config.correct - config.incorrect
-        if not (0 < no_preference < config.max_no_preference and config.incorrect > 0 and config.max_error > 0):
-            raise ConfigError(
-                f"{flag(prefix + 'correct')} {config.correct} / {flag(prefix + 'incorrect')} {config.incorrect}: "
-                "the simulated teacher needs 0 < 1 - correct - incorrect < max_no_preference, incorrect > 0 "
-                "and max_error > 0"
-            )
     if isinstance(config, SimilarityConfig) and config.scorer == "checkpoint" and not config.checkpoint:
         raise ConfigError(f"{flag(prefix + 'scorer')} checkpoint needs {flag(prefix + 'checkpoint')} (a model folder)")
     if isinstance(config, ProviderConfig) and config.max_backoff_s < config.backoff_s:

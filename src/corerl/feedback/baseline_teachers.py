@@ -3,16 +3,15 @@
 Each has a real backend and an offline stand-in (named as such in ``summary.json``):
 
 - image preferences: :class:`ImageVLMTeacher` (two-stage prompt: analysis, then 0 / 1 / -1) or the simulated VLM
-  with its image-level profile (paper Fig. 5: 41.6 / 15.6 / 42.8, see :func:`image_teacher`);
-- ratings: :class:`RatingVLMTeacher` (analysis, then one rating word) or :class:`SimulatedRater` (true progress
-  plus Gaussian noise, binned into the rating classes);
+  shown one frame per image (see :func:`image_teacher`);
+- ratings: :class:`RatingVLMTeacher` (analysis, then one rating word) or :class:`SimulatedRater` (the shown
+  frame's visible completion plus Gaussian noise, binned into the rating classes);
 - similarity preferences: :class:`SimilarityTeacher` over per-frame image-text similarity from a local CLIP-style
   checkpoint (:class:`~corerl.feedback.embeddings.ClipEmbedder`, paper: LIV) or :class:`SimulatedSimilarity`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,7 +23,6 @@ from corerl.config import RatingConfig, SimilarityConfig, TeacherConfig
 from corerl.errors import ConfigError
 from corerl.feedback.parse import RATING_NAMES, parse_image_preference, parse_rating
 from corerl.feedback.teachers import (
-    IMAGE_LEVEL_RATES,
     SeededStandIn,
     SimulatedVLM,
     Teacher,
@@ -90,19 +88,20 @@ class ImageVLMTeacher(_FrameVLM):
         )  # fmt: skip
 
 
-def image_teacher(config: TeacherConfig, seed: int, task=None, run_dir: Path | None = None) -> Teacher:
-    """RL-VLM-F's labeler: the VLM of ``config`` or, offline, the simulated VLM with image-level rates."""
+def image_teacher(
+    config: TeacherConfig, seed: int, task=None, run_dir: Path | None = None, task_name: str | None = None
+) -> Teacher:
+    """RL-VLM-F's labeler: the VLM of ``config`` or, offline, the simulated VLM shown one frame per image."""
     if config.teacher == "vlm":
         if task is None:
             raise ConfigError("the vlm teacher needs a task instance to re-render query frames")
         run_dir = Path(run_dir or ".")
         return ImageVLMTeacher(_client(config, run_dir, "queries"), task, run_dir / "queries" / "labels.jsonl")
     if config.teacher == "simulated":
-        correct, incorrect = IMAGE_LEVEL_RATES
-        return SimulatedVLM(dataclasses.replace(config, correct=correct, incorrect=incorrect), seed, 1, "image")
+        return SimulatedVLM(config, seed, task_name or task.spec.name, 1, "image")
     from corerl.feedback.teachers import make_teacher
 
-    return make_teacher(config, seed, task, run_dir)
+    return make_teacher(config, seed, task, run_dir, task_name=task_name)
 
 
 # -- ratings (ERL-VLM) ---------------------------------------------------------------------------------------------
@@ -111,20 +110,30 @@ def true_rating(progress: float, classes: int) -> int:
     return int(min(classes - 1, max(0, math.floor(progress * classes))))
 
 
-class SimulatedRater(SeededStandIn):
-    """Offline stand-in for a rating VLM: true progress of the rated frame + N(0, noise), binned into classes.
+def visible_completion(task: str, segment: Segment, steps: np.ndarray | slice) -> np.ndarray:
+    """Completion of a segment's steps as their frames show it (:mod:`corerl.tasks.visible`), no confusion."""
+    from corerl.tasks.visible import read_frames, visible_state
 
-    Errors therefore fall on frames near a class boundary, as a VLM's would.
+    view = visible_state(task)
+    return view.completion(read_frames(view, segment.obs[steps], segment.env_reward[steps], confusions=False))
+
+
+class SimulatedRater(SeededStandIn):
+    """Offline stand-in for a rating VLM: the rated frame's visible completion + N(0, noise), binned into classes.
+
+    It reads the frame the real rater is shown (the segment's last step) through the task's visible state, never
+    ground-truth progress. Errors therefore fall on frames near a class boundary, as a VLM's would.
     """
 
-    def __init__(self, config: RatingConfig, seed: int) -> None:
-        self.classes, self.noise = config.classes, config.noise
+    def __init__(self, config: RatingConfig, seed: int, task: str) -> None:
+        self.classes, self.noise, self.task = config.classes, config.noise, task
         self.rng = np.random.default_rng(seed)
         self.name = f"simulated-rater-{config.classes}"
 
     def rate(self, segments: Sequence[Segment], query_ids: Sequence[str] | None = None) -> list[int | None]:
         """A rating of each segment's last frame (the simulated rater never fails)."""
-        noisy = np.array([s.progress[-1] for s in segments]) + self.noise * self.rng.standard_normal(len(segments))
+        shown = np.array([visible_completion(self.task, s, slice(-1, None))[0] for s in segments])
+        noisy = shown + self.noise * self.rng.standard_normal(len(segments))
         return [true_rating(float(np.clip(p, 0.0, 1.0)), self.classes) for p in noisy]
 
 
@@ -169,7 +178,14 @@ class RatingVLMTeacher(_FrameVLM):
         )  # fmt: skip
 
 
-def rating_teacher(config: TeacherConfig, rating: RatingConfig, seed: int, task=None, run_dir: Path | None = None):
+def rating_teacher(
+    config: TeacherConfig,
+    rating: RatingConfig,
+    seed: int,
+    task=None,
+    run_dir: Path | None = None,
+    task_name: str | None = None,
+):
     """ERL-VLM's rater: the VLM of ``config`` or, offline (``simulated``), :class:`SimulatedRater`."""
     if config.teacher == "vlm":
         if task is None:
@@ -178,25 +194,27 @@ def rating_teacher(config: TeacherConfig, rating: RatingConfig, seed: int, task=
         client = _client(config, run_dir, "queries")
         return RatingVLMTeacher(client, task, rating.classes, run_dir / "queries" / "labels.jsonl")
     if config.teacher == "simulated":
-        return SimulatedRater(rating, seed)
+        return SimulatedRater(rating, seed, task_name or task.spec.name)
     raise ConfigError(f"erl-vlm needs teacher simulated or vlm, got {config.teacher!r}")
 
 
 # -- similarity preferences (PrefVLM) ------------------------------------------------------------------------------
 class SimulatedSimilarity(SeededStandIn):
-    """Offline stand-in for a VLM's per-frame image-text similarity: a Gaussian copula of true progress.
+    """Offline stand-in for a VLM's per-frame image-text similarity: a Gaussian copula of each frame's visible
+    completion (:mod:`corerl.tasks.visible`; never ground-truth progress).
 
-    ``score = r z(progress) + sqrt(1 - r^2) noise`` with ``r = 2 sin(pi rho / 6)`` gives Spearman rho with progress
-    when progress is spread evenly over [0, 1]; ``rho`` is ``similarity.score_spearman``.
+    ``score = r z(completion) + sqrt(1 - r^2) noise`` with ``r = 2 sin(pi rho / 6)`` gives Spearman rho with the
+    visible completion where it is spread evenly over [0, 1]; ``rho`` is ``similarity.score_spearman``.
     """
 
-    def __init__(self, spearman: float, seed: int) -> None:
+    def __init__(self, spearman: float, seed: int, task: str) -> None:
         self.r = 2 * math.sin(math.pi * spearman / 6)
         self.rng = np.random.default_rng(seed)
+        self.task = task
         self.name = "simulated-similarity"
 
     def scores(self, segment: Segment) -> np.ndarray:
-        z = ndtri(np.clip(segment.progress, 1e-3, 1 - 1e-3))
+        z = ndtri(np.clip(visible_completion(self.task, segment, slice(None)), 1e-3, 1 - 1e-3))
         return self.r * z + math.sqrt(1 - self.r**2) * self.rng.standard_normal(len(z))
 
 
@@ -255,7 +273,9 @@ class SimilarityTeacher:
         return {"images_sent": self.images, "tokens": 0, "cost_usd": 0.0}
 
 
-def similarity_teacher(config: SimilarityConfig, seed: int, task=None) -> SimilarityTeacher:
+def similarity_teacher(
+    config: SimilarityConfig, seed: int, task=None, task_name: str | None = None
+) -> SimilarityTeacher:
     """PrefVLM's labeler with the scorer ``config.scorer`` names."""
     if config.human_finetune:
         raise ConfigError(
@@ -264,4 +284,4 @@ def similarity_teacher(config: SimilarityConfig, seed: int, task=None) -> Simila
         )
     if config.scorer == "checkpoint":
         return SimilarityTeacher(CheckpointSimilarity(config, task))
-    return SimilarityTeacher(SimulatedSimilarity(config.score_spearman, seed))
+    return SimilarityTeacher(SimulatedSimilarity(config.score_spearman, seed, task_name or task.spec.name))

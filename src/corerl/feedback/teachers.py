@@ -2,14 +2,13 @@
 
 Offline stand-ins (named as such in logs and ``summary.json``):
 
-- :class:`SimulatedVLM` answers from the task's ground-truth ``progress`` of each step, never from a learned
-  reward. How likely it is to answer "no preference" or to answer wrongly falls with how different the two clips
-  are, measured as the rank of ``|mean progress difference|`` among all pairs it has been asked about. The curves
-  are solved in closed form so that on uniformly sampled pairs the shares of correct / incorrect / no-preference
-  answers equal the configured ones (paper Fig. 5: 51.5 / 15.0 / 33.5 at video level) whatever the task. Its
-  per-frame completion scores come from a Gaussian copula of the true progress with Spearman rho = 0.48.
-- :class:`ScriptedTeacher` is B-Pref's scripted teacher on the benchmark's dense reward (oracle, noisy beta,
-  mistake epsilon, skip, equal, myopic gamma), with the thresholds scaled once (B-Pref scales them twice).
+- :class:`SimulatedVLM` answers from what a VLM is shown: the visible state (object and goal, never the hidden
+  arm) of the frames the real labeler would send, with fixed perception noise, a per-task perceptual threshold and
+  one systematic confusion per task. It never reads ground-truth progress; its shares of correct / incorrect /
+  no-preference answers differ by task and by training stage, as a real VLM's do.
+- :class:`ScriptedTeacher` is the oracle reference: B-Pref's scripted teacher on the benchmark's dense reward
+  (noisy beta, mistake epsilon, skip, equal, myopic gamma), with the thresholds scaled once (B-Pref scales them
+  twice).
 """
 
 from __future__ import annotations
@@ -21,16 +20,14 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.special import ndtr, ndtri
 
 from corerl.config import TEACHERS, TeacherConfig
 from corerl.errors import ConfigError, ParseError, ProviderError
 from corerl.feedback.templates import load_prompt
 from corerl.types import NO_PREFERENCE, PREFER_FIRST, PREFER_SECOND, Preference, SegmentPair, importance_weights
 
-#: Paper Fig. 5, image level (RL-VLM-F-style single-frame queries): correct, incorrect (no preference = rest).
-IMAGE_LEVEL_RATES = (0.416, 0.156)
+#: Paper Fig. 5, video level (CoRe's queries) and image level (RL-VLM-F's): correct, incorrect, no preference (%).
+PAPER_RATES = {"video": (51.5, 15.0, 33.5), "image": (41.6, 15.6, 42.8)}
 
 
 class Teacher(Protocol):
@@ -48,173 +45,103 @@ def true_label(pair: SegmentPair, tie: float = 1e-6) -> float:
     return NO_PREFERENCE if abs(diff) <= tie else (PREFER_SECOND if diff > 0 else PREFER_FIRST)
 
 
-class _RankPool:
-    """Running sample of values; ``rank(x)`` in [0, 1) is x's mid-rank among them (ties share a spread of ranks)."""
-
-    def __init__(self, capacity: int) -> None:
-        self.values = np.empty(0)
-        self.capacity = capacity
-
-    def add(self, values: np.ndarray) -> None:
-        self.values = np.concatenate([self.values, np.asarray(values, dtype=np.float64)])[-self.capacity :]
-
-    def ranks(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        pool = np.sort(self.values)
-        below = np.searchsorted(pool, x, side="left")
-        upto = np.searchsorted(pool, x, side="right")
-        return (below + rng.uniform(size=len(x)) * (upto - below)) / max(len(pool), 1)
-
-
 class SimulatedVLM:
-    """Offline stand-in for a VLM labeler, calibrated to the paper's measured label statistics.
+    """Offline stand-in for a VLM labeler that knows only what a VLM is shown.
 
-    Pairs whose true progress is tied (identical-looking clips) get "no preference" first; the remaining
-    no-preference and error shares go to the other pairs by closeness rank. The copula correlation is
-    re-solved as its pool of progress values grows, so that tied progress values (e.g. many solved frames)
-    do not pull the scores' Spearman rho below the target.
+    It reads the frames the real labeler would send (``frames_per_clip`` evenly spaced steps of each clip; one
+    frame per image at image level) through the task's visible state (:mod:`corerl.tasks.visible`): the object
+    and goal entries of each shown step's observation, never the hidden arm. Each frame's perceived completion is
+    its visible quantity, misread by the task's systematic confusion, plus perception noise, on the task's fixed
+    scale. The noise of a frame is a function of the frame's content and the teacher's seed, so the same frame
+    always reads the same (as a VLM at temperature 0 answers an identical image identically).
+
+    The answer follows the rules of the paper's prompt: prefer the clip whose last shown frame is closer to the
+    completed state; "no preference" when both clips look equally incomplete (no shown frame past
+    ``not_started``) or their last frames differ by less than the task's perceptual threshold. The per-frame
+    completion scores are the perceived completions of the shown frames, rounded to ``score_step``.
 
     Args:
-        config: Rates (``correct``, ``incorrect``, ``score_spearman``, ...).
-        seed: Seed of its random answers.
-        frames_per_clip: Scores per clip (3 as in CoRe's prompt; 1 for image-level queries).
+        config: Perception parameters (``noise_scale``, ``threshold_scale``, ``depth_weight``, ...).
+        seed: Seed of its perception noise.
+        task: Task name (its visible state).
+        frames_per_clip: Frames shown per clip (3 as in CoRe's prompt; 1 for image-level queries).
         level: ``video`` or ``image`` (only names the source).
     """
 
     offline = True
-    tie = 1e-6
 
-    def __init__(self, config: TeacherConfig, seed: int, frames_per_clip: int | None = None, level: str = "video"):
+    def __init__(
+        self, config: TeacherConfig, seed: int, task: str, frames_per_clip: int | None = None, level: str = "video"
+    ):
+        from corerl.tasks.visible import visible_state
+
         self.config = config
         self.name = f"simulated-vlm-{level}"
         self.frames = frames_per_clip or config.frames_per_clip
-        self.rng = np.random.default_rng(seed)
-        self.no_pref = 1.0 - config.correct - config.incorrect
-        if not (
-            0 < self.no_pref < config.max_no_preference <= 1 and config.incorrect > 0 and 0 < config.max_error <= 1
-        ):
-            raise ConfigError(
-                "simulated teacher: need 0 < 1 - correct - incorrect < max_no_preference <= 1 and incorrect > 0"
-            )
-        self._gaps = _RankPool(5000)
-        self._progress = _RankPool(20000)
-        self._corr_at = (0, 2 * math.sin(math.pi * config.score_spearman / 6))  # (pool size, copula r)
+        self.seed = int(seed)
+        self.view = visible_state(task)
+        self.metaworld = task.startswith("metaworld/")
 
-    # -- calibration -------------------------------------------------------------------------------------------
-    def _curves(self, tie_share: float) -> tuple[float, float, float, float, float]:
-        """(P(no pref | tie), no-pref max, power a, error max, power b) for the non-tied pairs."""
-        cfg, t = self.config, tie_share
-        tie_np = 1.0 if t <= self.no_pref else self.no_pref / t
-        rest = max(1e-9, 1 - t)
-        np_share = max(0.0, (self.no_pref - t * tie_np) / rest)
-        inc_share = max(0.0, (cfg.incorrect - t * (1 - tie_np) / 2) / rest)
-        m = max(cfg.max_no_preference, min(1.0, 1.5 * np_share))
-        a = m / np_share - 1 if np_share > 0 else 0.0
-        m = m if np_share > 0 else 0.0
+    def perceive(self, obs: np.ndarray, env_reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Perceived completion in [0, 1] of frames (rows of observations and their steps' env rewards), and the
+        completion scores it would write for them (``score_noise`` more noise, unrounded)."""
+        import zlib
 
-        def excess(b: float) -> float:  # E[(1 - P_np(u)) e (1-u)^b] - target
-            return cfg.max_error * (1 / (b + 1) - m / (a + b + 1)) - inc_share
+        from corerl.tasks.visible import read_frames
 
-        if inc_share <= 0:
-            return tie_np, m, a, 0.0, 0.0
-        if excess(0.0) <= 0:  # even coin flips everywhere are not enough: err everywhere at the highest rate
-            return tie_np, m, a, min(1.0, inc_share / max(1e-9, 1 - np_share)), 0.0
-        return tie_np, m, a, cfg.max_error, brentq(excess, 0.0, 1e4)
-
-    def _copula_r(self) -> float:
-        size, r = self._corr_at
-        pool = self._progress.values
-        if len(pool) < 50 or len(pool) < 1.1 * size:
-            return r
-        from scipy.stats import spearmanr
-
-        rng = np.random.default_rng(0)
-        u = np.clip(self._progress.ranks(pool, rng), 1e-4, 1 - 1e-4)
-        z, noise = ndtri(u), rng.standard_normal(len(u))
-        target = self.config.score_spearman
-
-        def rho(r: float) -> float:
-            s = np.round(np.quantile(pool, ndtr(r * z + math.sqrt(1 - r * r) * noise)), 2)
-            return float(spearmanr(s, pool).statistic) - target
-
-        lo, hi = 0.0, 0.999
-        if rho(hi) < 0:
-            r = hi
-        else:
-            for _ in range(20):
-                mid = (lo + hi) / 2
-                lo, hi = (mid, hi) if rho(mid) < 0 else (lo, mid)
-            r = (lo + hi) / 2
-        self._corr_at = (len(pool), r)
-        return r
-
-    def _scores(self, progress: np.ndarray, r: float) -> np.ndarray:
-        u = np.clip(self._progress.ranks(progress, self.rng), 1e-4, 1 - 1e-4)
-        c = self.config.score_clip_noise
-        noise = math.sqrt(c) * self.rng.standard_normal() + math.sqrt(1 - c) * self.rng.standard_normal(len(u))
-        z = r * ndtri(u) + math.sqrt(1 - r * r) * noise
-        return np.round(np.quantile(self._progress.values, ndtr(z)), 2)
+        cfg, view = self.config, self.view
+        obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        reward = np.atleast_1d(np.asarray(env_reward, dtype=np.float64))
+        quantity = read_frames(view, obs, reward, cfg.depth_weight, cfg.confusions)
+        shown = np.concatenate([obs[:, 4:18], obs[:, 36:39]], axis=1) if self.metaworld else obs
+        noise = np.empty((len(obs), 2))
+        for i in range(len(obs)):
+            content = np.round(np.append(shown[i], reward[i] if not self.metaworld else 0.0), 6).astype(np.float32)
+            noise[i] = np.random.default_rng([self.seed, zlib.crc32(content.tobytes())]).standard_normal(2)
+        seen = view.completion(quantity + cfg.noise_scale * view.noise * noise[:, 0])
+        return seen, np.clip(seen + cfg.score_noise * noise[:, 1], 0.0, 1.0)
 
     def state_dict(self) -> dict:
-        """Generator and calibration pools (for exact resume)."""
-        return {
-            "rng": self.rng.bit_generator.state,
-            "gaps": self._gaps.values.copy(),
-            "progress": self._progress.values.copy(),
-            "corr_at": self._corr_at,
-        }
+        """Nothing changes while it labels (its noise is a function of what it sees)."""
+        return {}
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict`."""
-        self.rng.bit_generator.state = state["rng"]
-        self._gaps.values, self._progress.values = state["gaps"], state["progress"]
-        self._corr_at = tuple(state["corr_at"])
+        """Nothing to restore."""
 
     def usage(self) -> dict:
         """Nothing is sent anywhere."""
         return {"images_sent": 0, "tokens": 0, "cost_usd": 0.0}
 
+    def _answer(self, first: np.ndarray, second: np.ndarray) -> float:
+        cfg = self.config
+        if max(first.max(), second.max()) <= cfg.not_started:
+            return NO_PREFERENCE
+        gap = second[-1] - first[-1]
+        if abs(gap) < cfg.threshold_scale * self.view.threshold or gap == 0:
+            return NO_PREFERENCE
+        return PREFER_SECOND if gap > 0 else PREFER_FIRST
+
     def label(self, pairs: Sequence[SegmentPair]) -> list[Preference | None]:
         """Answer every pair (the simulated VLM never fails)."""
-        if not pairs:
-            return []
         from corerl.types import frame_positions
 
-        gaps = np.array([abs(p.second.progress.mean() - p.first.progress.mean()) for p in pairs])
-        self._gaps.add(gaps)
-        shown = [
-            (
-                p.first.progress[frame_positions(len(p.first), self.frames)],
-                p.second.progress[frame_positions(len(p.second), self.frames)],
-            )
-            for p in pairs
-        ]
-        self._progress.add(np.concatenate([np.concatenate(s) for s in shown]))
-        pool = self._gaps.values
-        tie_share = float(np.mean(pool <= self.tie))
-        tie_np, np_max, np_pow, err_max, err_pow = self._curves(tie_share)
-        untied = _RankPool(len(pool))
-        untied.add(pool[pool > self.tie])
-        ranks = untied.ranks(gaps, self.rng)
-        r = self._copula_r()
+        step = self.config.score_step
         out: list[Preference | None] = []
-        for pair, gap, rank, (p0, p1) in zip(pairs, gaps, ranks, shown, strict=True):
-            truth = true_label(pair, self.tie)
-            if gap <= self.tie:
-                y = NO_PREFERENCE if self.rng.uniform() < tie_np else float(self.rng.integers(2))
-            elif self.rng.uniform() < np_max * (1 - rank) ** np_pow:
-                y = NO_PREFERENCE
-            elif self.rng.uniform() < err_max * (1 - rank) ** err_pow:
-                y = 1.0 - truth
-            else:
-                y = truth
-            s0, s1 = self._scores(p0, r), self._scores(p1, r)
+        for pair in pairs:
+            seen, written = [], []
+            for segment in (pair.first, pair.second):
+                at = frame_positions(len(segment), self.frames)
+                completion, scores = self.perceive(segment.obs[at], segment.env_reward[at])
+                seen.append(completion)
+                written.append(scores)
+            s0, s1 = (np.round(np.round(c / step) * step, 6) for c in written)
             out.append(
                 Preference(
-                    y,
+                    self._answer(*seen),
                     importance_weights(s0, len(pair.first)),
                     importance_weights(s1, len(pair.second)),
                     self.name,
-                    scores=(tuple(s0), tuple(s1)),
+                    scores=(tuple(float(x) for x in s0), tuple(float(x) for x in s1)),
                 )
             )
         return out
@@ -455,11 +382,20 @@ def two_stage_queries(client, items, query_ids, first, second, parse, failures: 
 
 
 def make_teacher(
-    config: TeacherConfig, seed: int, task=None, run_dir: Path | None = None, frames_per_clip: int | None = None
+    config: TeacherConfig,
+    seed: int,
+    task=None,
+    run_dir: Path | None = None,
+    frames_per_clip: int | None = None,
+    task_name: str | None = None,
 ) -> Teacher:
-    """The teacher named by ``config.teacher`` (``vlm`` needs a task instance to re-render frames)."""
+    """The teacher named by ``config.teacher`` (``vlm`` needs a task instance to re-render frames; the simulated
+    VLM needs the task's name, ``task_name`` or the instance's)."""
     if config.teacher == "simulated":
-        return SimulatedVLM(config, seed, frames_per_clip)
+        name = task_name or (task.spec.name if task is not None else None)
+        if name is None:
+            raise ConfigError("the simulated VLM needs the task it labels (task_name)")
+        return SimulatedVLM(config, seed, name, frames_per_clip)
     if config.teacher == "scripted":
         return ScriptedTeacher(config, seed)
     if config.teacher == "vlm":
@@ -470,7 +406,7 @@ def make_teacher(
             raise ConfigError("the vlm teacher needs a task instance to re-render query frames")
         run_dir = Path(run_dir or ".")
         client = ChatClient(config.provider, run_dir / "query_cache.sqlite", run_dir / "queries" / "requests.jsonl")
-        start, goal = goal_images(task.spec.name, task.spec.vlm_image_size)
+        start, goal = goal_images(task.spec.name, task.spec.vlm_image_size, start=getattr(task, "start", "near"))
         return VideoVLMTeacher(
             client, task, start, goal, frames_per_clip or config.frames_per_clip, run_dir / "queries" / "labels.jsonl"
         )

@@ -74,7 +74,8 @@ class FormalRewardModule(RewardModule):
         refinements: Preference searches after the initial one (paper: searches - 1 = 4; FRM^i ablations: i).
         style: Prompt style of an LLM proposer (``core``, ``eureka``, ``text2reward``).
         fc_iterations: Task-completion searches before training (CoRe: 1).
-        candidate_steps: Env steps of each candidate's short training (None = ``init_steps / candidates``).
+        candidate_steps: Env steps of each candidate's short training (None = ``frm.init_steps``, read as
+            ``frm.init_steps_per`` says).
         reflection: Feedback for the next F_c search (None = :func:`statistics_reflection`, Eureka's reward
             reflection).
         clip: The formal reward is clipped to [-clip, clip] (None = ``frm.clip``).
@@ -108,7 +109,7 @@ class FormalRewardModule(RewardModule):
             self.client = ChatClient(
                 cfg.provider, ctx.run_dir / "query_cache.sqlite", ctx.run_dir / "formal" / "requests.jsonl"
             )
-            proposer = LLMProposer(self.client, style)
+            proposer = LLMProposer(self.client, style, clip=self.clip)
         else:
             proposer = OfflineProposer(ctx.info.seed + 31, max_reward=self.clip)
         limits = SandboxLimits(cpu_s=cfg.cpu_s, wall_s=cfg.cpu_s * 1.5 + 5, memory_mb=cfg.memory_mb)
@@ -172,7 +173,11 @@ class FormalRewardModule(RewardModule):
         return {}
 
     def _candidate_steps(self) -> int:
-        return self.candidate_steps or max(1, self.cfg.init_steps // self.cfg.candidates)
+        if self.candidate_steps is not None:
+            return self.candidate_steps
+        if self.cfg.init_steps_per == "candidate":
+            return self.cfg.init_steps
+        return max(1, self.cfg.init_steps // self.cfg.candidates)
 
     def _train(self, program: RewardProgram) -> CandidateRun:
         index = self.fc_index[program.id]

@@ -66,6 +66,7 @@ class ResidualRewardModule(RewardModule):
                 ctx.info.seed + 41,
                 input_dim=ctx.spec.observation_dim + ctx.spec.action_dim,
                 label_filter=label_filter,
+                importance_temperature=cfg.importance_temperature,
             )
         self.sessions, self.failed = 0, 0
         self.collected = 0  # labels this run's sessions obtained (new or found in the store): the budget's count

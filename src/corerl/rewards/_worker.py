@@ -264,12 +264,14 @@ def _loop(fn, obs, act, target):
 
 
 def _check(total, components, n: int):
+    """Why the outputs are unusable (wrong shape, not finite, components not summing to the total), or None.
+
+    The range is not checked: the method clips the total to its own clip (the paper's FRM to [-0.5, 0.5]).
+    """
     if total.shape != (n,):
         return f"total reward has shape {total.shape}, expected ({n},)"
     if not np.all(np.isfinite(total)):
         return "total reward is not finite (NaN or inf)"
-    if np.any(np.abs(total) > 1 + 1e-6):
-        return f"total reward must lie in [-1, 1], got values in [{total.min():.4g}, {total.max():.4g}]"
     for key, value in components.items():
         if not np.all(np.isfinite(value)):
             return f"component {key!r} is not finite"

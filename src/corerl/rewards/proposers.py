@@ -126,8 +126,10 @@ class OfflineProposer:
     Args:
         seed: Seed of its choices.
         max_reward: The positive weights sum to at most this, so that a program's reward never exceeds it. Pass the
-            clip the formal reward goes through: above the clip a program loses its signal, and a program whose
-            easy terms (hand height, gripper opening) already fill it leaves nothing for the task's own terms.
+            clip the formal reward goes through (the range :class:`LLMProposer`'s prompts ask the LLM for): above
+            the clip a program loses its signal, and a program whose easy terms (hand height, gripper opening)
+            already fill it leaves nothing for the task's own terms. A program outside the clip is not rejected;
+            its total is clipped.
     """
 
     name = "offline"
@@ -299,22 +301,34 @@ class LLMProposer:
         client: The LLM client.
         style: ``core`` (the paper's FRM prompts), ``eureka`` (environment code, statistics reflection) or
             ``text2reward`` (Pythonic abstraction, free-text feedback).
+        clip: The clip the method applies to the program's total reward (FRM: ``frm.clip``, the paper's 0.5;
+            Eureka and Text2Reward: ``codegen.clip``). The prompts ask for a total in [-clip, clip] and say that
+            larger values are clipped to it; a program outside it is not rejected.
     """
 
     name = "llm"
 
-    def __init__(self, client, style: str = "core") -> None:
+    def __init__(self, client, style: str = "core", clip: float = 0.5) -> None:
         if style not in STYLES:
             raise ValueError(f"unknown prompt style {style!r}; valid: {', '.join(STYLES)}")
+        if not clip > 0:
+            raise ValueError(f"clip must be positive, got {clip}")
         self.client = client
         self.style = style
+        self.clip = float(clip)
+
+    @property
+    def _clip_text(self) -> str:
+        """The clip as the prompts print it: 0.5 -> ``0.5``, 1.0 -> ``1``."""
+        return format(self.clip, "g")
 
     def _first(self, task: TaskSpec) -> list[dict]:
         if self.style == "text2reward":
             user = load_prompt("t2r_user.txt").format(
                 abstraction=pythonic_abstraction(task), task_description=task.description
             )
-            return [{"role": "system", "content": load_prompt("t2r_system.txt")}, {"role": "user", "content": user}]
+            system = load_prompt("t2r_system.txt").format(clip=self._clip_text)
+            return [{"role": "system", "content": system}, {"role": "user", "content": user}]
         if self.style == "eureka":
             from corerl.tasks import environment_source
 
@@ -328,7 +342,8 @@ class LLMProposer:
             user = load_prompt("frm_user.txt").format(
                 reward_info=task.reward_info.prompt(), task_description=task.description
             )
-        return [{"role": "system", "content": load_prompt("frm_system.txt")}, {"role": "user", "content": user}]
+        system = load_prompt("frm_system.txt").format(clip=self._clip_text)
+        return [{"role": "system", "content": system}, {"role": "user", "content": user}]
 
     def messages(self, task: TaskSpec, best: str | None, feedback: PolicyFeedback | None) -> list[dict]:
         """System, user and (after the first iteration) feedback messages."""
@@ -347,6 +362,7 @@ class LLMProposer:
                 window=feedback.window if feedback else 0,
                 statistics=feedback.text() if feedback else "(no statistics yet)",
                 failures=_failures_text(feedback),
+                clip=self._clip_text,
             )
         messages.append({"role": "user", "content": content})
         return messages

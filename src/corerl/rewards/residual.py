@@ -5,6 +5,10 @@ plus alpha * [KL(W^0 || softmax(R^0)) + KL(W^1 || softmax(R^1))] with R^i the me
 the segment and W^i the teacher's importance weights. No-preference labels are skipped; pairs without weights
 (e.g. from the scripted teacher) contribute only the cross-entropy.
 
+An importance temperature tau != 1 (``--rrm.importance-temperature``) is applied at training time: W^i is recomputed
+from the label's raw per-frame scores as softmax(interp(scores) / tau) and the KL compares it with
+softmax(R^i / tau). Stored labels are not changed; a label with weights but no scores keeps its stored weights.
+
 The MetaWorld model is RL-VLM-F's 4-layer CNN. All frames of a batch (both segments of every pair) go through each
 member in one call, and every member sees its own minibatch order.
 """
@@ -19,7 +23,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from corerl.types import Preference, SegmentPair
+from corerl.types import Preference, SegmentPair, importance_weights
 
 
 class EnsembleCNN(nn.Module):
@@ -135,7 +139,12 @@ def segment_inputs(segment, architecture: str) -> np.ndarray | None:
 
 
 def preference_loss(
-    rewards: torch.Tensor, y: torch.Tensor, w: torch.Tensor, has_w: torch.Tensor, kl_weight: float
+    rewards: torch.Tensor,
+    y: torch.Tensor,
+    w: torch.Tensor,
+    has_w: torch.Tensor,
+    kl_weight: float,
+    temperature: float = 1.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """CE + alpha * KL for a batch.
 
@@ -145,13 +154,14 @@ def preference_loss(
         w: ``[E, B, 2, L]`` importance weights (rows sum to 1; ignored where ``has_w`` is False).
         has_w: ``[E, B]`` whether the pair has weights.
         kl_weight: alpha.
+        temperature: tau: the KL term is KL(W || softmax(R / tau)) (1 = the paper; the CE is unchanged).
 
     Returns:
         (total loss summed over members, CE per member [E], accuracy per member [E]).
     """
     returns = rewards.sum(-1)  # [E, B, 2]
     ce = F.cross_entropy(returns.flatten(0, 1), y.flatten().long(), reduction="none").view_as(y)
-    log_q = F.log_softmax(rewards, dim=-1)
+    log_q = F.log_softmax(rewards if temperature == 1.0 else rewards / temperature, dim=-1)
     kl = (torch.xlogy(w, w) - w * log_q).sum(-1).sum(-1)  # [E, B], KL(W || softmax R) of both sides
     kl = kl * has_w
     loss = (ce + kl_weight * kl).mean(-1)
@@ -167,6 +177,9 @@ class ResidualRewardModel:
         frame_size: Side of the frames the model consumes.
         architecture: ``cnn`` (MetaWorld), ``resnet18`` (deformable tasks) or ``mlp`` (state-action, PEBBLE).
         kl_weight: alpha of eq. 5 (0 = the ``rrm-no-imp`` ablation).
+        importance_temperature: tau of the KL term (1 = the paper): pairs' weights are recomputed from their raw
+            scores as softmax(interp(scores) / tau) and the member's rewards enter it as softmax(R / tau); a label
+            with weights but no scores keeps its stored weights.
         lr: Adam learning rate.
         batch_size: Pairs per member per step.
         max_epochs: Epochs per update at most.
@@ -192,7 +205,10 @@ class ResidualRewardModel:
         seed: int = 0,
         input_dim: int | None = None,
         label_filter=None,
+        importance_temperature: float = 1.0,
     ) -> None:
+        if not importance_temperature > 0:
+            raise ValueError(f"importance_temperature must be > 0, got {importance_temperature}")
         torch.manual_seed(seed)
         self.device = torch.device(device)
         self.architecture = architecture
@@ -208,6 +224,7 @@ class ResidualRewardModel:
         self.filter_stats: dict[str, float] = {}
         self.members = members
         self.kl_weight = kl_weight
+        self.importance_temperature = importance_temperature
         self.batch_size = batch_size
         self.max_epochs = max_epochs
         self.early_stop_accuracy = early_stop_accuracy
@@ -246,12 +263,7 @@ class ResidualRewardModel:
             usable = [usable[i] for i in keep.tolist()]
             if not usable:
                 return {"pairs": 0}
-        w = torch.zeros(len(usable), 2, length, device=self.device)
-        has_w = torch.zeros(len(usable), device=self.device)
-        for i, (_, pref) in enumerate(usable):
-            if pref.w0 is not None and pref.w1 is not None:
-                w[i, 0], w[i, 1] = torch.as_tensor(pref.w0), torch.as_tensor(pref.w1)
-                has_w[i] = 1.0
+        w, has_w = self._weights(usable, length)
         count, e, b = len(usable), self.members, min(self.batch_size, len(usable))
         stats = {}
         for _ in range(self.max_epochs):
@@ -262,7 +274,9 @@ class ResidualRewardModel:
                 batch = frames[idx]  # [E, b, 2, L, H, W, 3]
                 eb = batch.shape[1]
                 rewards = self.net(batch.reshape(e, eb * 2 * length, *batch.shape[4:])).view(e, eb, 2, length)
-                loss, ce, acc = preference_loss(rewards, y[idx], w[idx], has_w[idx], self.kl_weight)
+                loss, ce, acc = preference_loss(
+                    rewards, y[idx], w[idx], has_w[idx], self.kl_weight, self.importance_temperature
+                )
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optim.step()
@@ -274,6 +288,28 @@ class ResidualRewardModel:
                 break
         self.updates += 1
         return stats
+
+    def _weights(
+        self, usable: Sequence[tuple[SegmentPair, Preference]], length: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Importance weights ``[P, 2, L]`` of the pairs and whether each has them ``[P]``.
+
+        A pair has weights when its label stores W^0 and W^1. At tau = 1 they are the stored ones; otherwise they
+        are recomputed from the label's raw scores as softmax(interp(scores) / tau), or, for a label without
+        scores, the stored ones unchanged.
+        """
+        tau = self.importance_temperature
+        w = torch.zeros(len(usable), 2, length, device=self.device)
+        has_w = torch.zeros(len(usable), device=self.device)
+        for i, (_, pref) in enumerate(usable):
+            if pref.w0 is None or pref.w1 is None:
+                continue
+            w0, w1 = pref.w0, pref.w1
+            if tau != 1.0 and pref.scores is not None:
+                w0, w1 = (importance_weights(s, length, tau) for s in pref.scores)
+            w[i, 0], w[i, 1] = torch.as_tensor(w0), torch.as_tensor(w1)
+            has_w[i] = 1.0
+        return w, has_w
 
     @torch.no_grad()
     def prob_second(self, inputs: torch.Tensor, chunk: int = 256) -> torch.Tensor:

@@ -45,13 +45,17 @@ def environment_source(name: str) -> str:
     return _family(name).environment_source(name)
 
 
-def make_task(name: str, seed: int) -> Task:
-    """A new environment instance of task ``name`` whose episodes are drawn from ``seed``."""
+def make_task(name: str, seed: int, start: str = "near") -> Task:
+    """A new environment instance of task ``name`` whose episodes are drawn from ``seed``.
+
+    ``start`` is the MetaWorld start state (``near``: the paper's, ``metaworld``: MetaWorld's own); the deformable
+    tasks have one start and ignore it.
+    """
     family = _family(name)
-    return metaworld.MetaWorldTask(name, seed) if family is metaworld else family.make(name, seed)
+    return metaworld.MetaWorldTask(name, seed, start) if family is metaworld else family.make(name, seed)
 
 
-def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_tries: int = 20):
+def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_tries: int = 20, start: str = "near"):
     """Start image I_s and goal image I_g of the paper, from the task's scripted expert.
 
     The goal image is the last frame of the first successful expert rollout (``settle_steps`` after success);
@@ -60,7 +64,7 @@ def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_
     Returns:
         ``(start, goal)``, uint8 ``[size, size, 3]`` each.
     """
-    task = make_task(name, seed)
+    task = make_task(name, seed, start)
     for _ in range(max_tries):
         obs = task.reset()
         start = task.render(size)

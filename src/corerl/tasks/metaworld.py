@@ -74,6 +74,16 @@ class _MetaWorldTask:
     target: str
     camera: CameraSpec
     stages: tuple[ProgressStage, ...]
+    start_offset: tuple[float, float, float]
+    """Where the gripper starts in the paper's start state, relative to the first object at reset (metres)."""
+
+
+#: The paper's MetaWorld start state (appendix, "Observation Space": "the initial state is modified to bring the
+#: end-effector closer to them"). Each task's ``start_offset`` puts the gripper's centre 5-15 cm from the object
+#: (MetaWorld's own start: 11-30 cm), where MetaWorld's scripted expert begins its approach: above the cube, the
+#: dial, the hammer and the peg, behind and above the ball, in front of the drawer handle and the button. The
+#: gripper touches nothing there, and the expert solves every task from it (tests/test_tasks.py checks both).
+START_STATES = ("near", "metaworld")
 
 
 def _place(threshold: float, weight: float = 0.8) -> ProgressStage:
@@ -90,6 +100,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
         "the position of the goal the ball must enter",
         CameraSpec((0.0, 0.75, 0.05), 0.75, 0.0, -35.0),
         (_reach(), _place(0.07)),
+        (0.0, -0.08, 0.08),
     ),
     "sweep-into": _MetaWorldTask(
         "sweep-into-v3",
@@ -100,6 +111,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
         "the position of the hole",
         CameraSpec((0.0, 0.72, 0.0), 0.55, 90.0, -60.0),
         (_reach(), _place(0.05)),
+        (0.0, 0.0, 0.10),
     ),
     "drawer-open": _MetaWorldTask(
         "drawer-open-v3",
@@ -110,6 +122,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
         "the position of the drawer handle when the drawer is fully open",
         CameraSpec((0.0, 0.75, 0.1), 0.9, 135.0, -30.0),
         (_reach(), _place(0.03)),
+        (0.0, -0.07, 0.04),
     ),
     "button-press": _MetaWorldTask(
         "button-press-v3",
@@ -120,6 +133,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
         "the position of the button when it is pressed completely",
         CameraSpec((0.0, 0.8, 0.12), 0.7, 135.0, -25.0),
         (_reach(), _place(0.02)),
+        (0.0, -0.12, -0.05),
     ),
     "dial-turn": _MetaWorldTask(
         "dial-turn-v3",
@@ -130,6 +144,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
         "the position the tip of the red line must reach",
         CameraSpec((0.0, 0.7, 0.05), 0.4, 90.0, -65.0),
         (_reach(), ProgressStage("dial angle", _dial_angle_left, 0.0, 0.7), _place(0.07, 0.1)),
+        (0.05, 0.02, 0.15),
     ),
     "hammer": _MetaWorldTask(
         "hammer-v3",
@@ -144,6 +159,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
             ProgressStage("hammer head to nail", _hammer_head_to_nail, 0.05, 0.3),
             ProgressStage("nail depth", _nail_depth_left, 0.0, 0.5),
         ),
+        (0.0, 0.0, 0.12),
     ),
     "peg-insert": _MetaWorldTask(
         "peg-insert-side-v3",
@@ -154,6 +170,7 @@ _TASKS: dict[str, _MetaWorldTask] = {
         "the position inside the hole of the red block",
         CameraSpec((-0.1, 0.65, 0.08), 0.9, 135.0, -30.0),
         (_reach(), _place(0.07)),
+        (0.0, 0.0, 0.10),
     ),
 }
 
@@ -186,6 +203,11 @@ def _reward_info(task: _MetaWorldTask) -> RewardInfo:
     )
 
 
+def start_offset(name: str) -> tuple[float, float, float]:
+    """Where the gripper starts in the paper's start state, relative to the task's object (metres)."""
+    return _TASKS[name.removeprefix("metaworld/")].start_offset
+
+
 @cache
 def spec(name: str) -> TaskSpec:
     """The :class:`TaskSpec` of a MetaWorld task by registry name (``metaworld/<short>``)."""
@@ -208,11 +230,16 @@ class MetaWorldTask:
     Args:
         name: Registry name, e.g. ``metaworld/drawer-open``.
         seed: Seeds the generator that draws object and goal positions at every reset.
+        start: ``near`` (the paper's start state: the gripper starts at the task's ``start_offset`` from the
+            object) or ``metaworld`` (MetaWorld's own fixed hand position).
     """
 
-    def __init__(self, name: str, seed: int) -> None:
+    def __init__(self, name: str, seed: int, start: str = "near") -> None:
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
+        if start not in START_STATES:
+            raise ValueError(f"unknown start state {start!r}; valid: {', '.join(START_STATES)}")
+        self.start = start
         self.spec = spec(name)
         self._task = _TASKS[name.removeprefix("metaworld/")]
         env = ALL_V3_ENVIRONMENTS[self._task.env_id]()
@@ -224,13 +251,15 @@ class MetaWorldTask:
         env.max_path_length = EPISODE_LENGTH
         env.seed(seed)
         self.env = env
+        self._in_robot = self._robot_bodies()
         self._hide_robot_geoms()
         self._renderers: dict[int, SceneRenderer] = {}
         self._render_data = None
         self._initial_distances = np.ones(len(self._task.stages))
         self._needs_reset = True
 
-    def _hide_robot_geoms(self) -> None:
+    def _robot_bodies(self) -> np.ndarray:
+        """``[nbody]`` bool: the bodies of the robot (the arm, the gripper and the mocap target)."""
         import mujoco
 
         model = self.env.model
@@ -239,8 +268,47 @@ class MetaWorldTask:
         in_robot = np.zeros(model.nbody, dtype=bool)
         for body in range(model.nbody):  # parents always precede children in MuJoCo
             in_robot[body] = body in robot_roots or (body > 0 and in_robot[model.body_parentid[body]])
+        return in_robot
+
+    def _hide_robot_geoms(self) -> None:
+        model = self.env.model
         visible = model.geom_group <= 2
-        model.geom_group[in_robot[model.geom_bodyid] & visible] = ROBOT_GEOM_GROUP
+        model.geom_group[self._in_robot[model.geom_bodyid] & visible] = ROBOT_GEOM_GROUP
+
+    def _move_gripper_near_object(self, obs: np.ndarray) -> None:
+        """The paper's start state: drive the gripper to the task's offset from the object, touching nothing.
+
+        The hand travels level, then straight down or up, with the robot's collisions switched off; the scene's
+        joints are then put back exactly where MetaWorld placed them, at rest. The benchmark's dense reward keeps
+        the normaliser it takes from MetaWorld's own start (``init_tcp``), so ``env_dense`` keeps its scale.
+        """
+        import mujoco
+
+        env, m, d = self.env, self.env.model, self.env.data
+        init_tcp = env.tcp_center.copy()
+        scene_joints = ~self._in_robot[m.jnt_bodyid]
+        qpos_of = {0: 7, 1: 4, 2: 1, 3: 1}  # free, ball, slide, hinge
+        dof_of = {0: 6, 1: 3, 2: 1, 3: 1}
+        saved = [(m.jnt_qposadr[j], m.jnt_dofadr[j], int(m.jnt_type[j])) for j in np.flatnonzero(scene_joints)]
+        qpos = d.qpos.copy()
+        robot_geoms = self._in_robot[m.geom_bodyid]
+        contype, conaffinity = m.geom_contype.copy(), m.geom_conaffinity.copy()
+        goal = obs[4:7].astype(np.float64) + np.array(self._task.start_offset)
+        level = np.array([goal[0], goal[1], max(goal[2], float(obs[2]))])
+        m.geom_contype[robot_geoms], m.geom_conaffinity[robot_geoms] = 0, 0
+        own_start = env.hand_init_pos
+        try:
+            for waypoint in (level, goal):
+                env.hand_init_pos = waypoint
+                env._reset_hand(40)
+        finally:  # the next reset starts from MetaWorld's own hand position again (resume depends on it)
+            env.hand_init_pos = own_start
+            m.geom_contype[:], m.geom_conaffinity[:] = contype, conaffinity
+        for qadr, dadr, kind in saved:
+            d.qpos[qadr : qadr + qpos_of[kind]] = qpos[qadr : qadr + qpos_of[kind]]
+            d.qvel[dadr : dadr + dof_of[kind]] = 0.0
+        mujoco.mj_forward(m, d)
+        env.init_tcp = init_tcp
 
     # -- episode ---------------------------------------------------------------------------------------------
     def reset(self) -> np.ndarray:
@@ -251,6 +319,9 @@ class MetaWorldTask:
         # observation can show the previous episode's object. Recompute it.
         mujoco.mj_forward(self.env.model, self.env.data)
         obs = self.env._get_obs()
+        if self.start == "near":
+            self._move_gripper_near_object(obs)
+            obs = self.env._get_obs()
         obs[18:36] = obs[:18]
         self.env._prev_obs = obs[:18].copy()
         info = {"obj_to_target": self._object_to_target_at_reset(obs)}
