@@ -90,7 +90,7 @@ def run_frm(
         client = ChatClient(formal_config.provider, out_dir / "query_cache.sqlite", out_dir / "frm_requests.jsonl")
         writer = LLMProposer(client, clip=formal_config.clip)
     else:
-        writer = OfflineProposer(seed)
+        writer = OfflineProposer(seed, max_reward=formal_config.clip)
     search = FormalRewardSearch(spec, writer, candidates, None if out is None else Path(out) / "formal")
     score = fp_scorer(spec, items)
     obs = buffer.next_obs[: buffer.size].numpy()

@@ -32,8 +32,8 @@ import numpy as np
 
 from corerl.tasks.render import CameraSpec
 
-# read(observations [n, D], env_rewards [n], view) -> the visible quantity of each frame [n]
-Reader = Callable[[np.ndarray, np.ndarray, "VisibleState"], np.ndarray]
+# read(observations [n, D], env_rewards [n], view, depth_weight) -> the visible quantity of each frame [n]
+Reader = Callable[[np.ndarray, np.ndarray, "VisibleState", float], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -188,14 +188,12 @@ def read_frames(
     """The visible quantity of each shown frame, misread by the task's confusion when ``confusions`` is on."""
     obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
     reward = np.atleast_1d(np.asarray(reward, dtype=np.float64))
+    q = view.read(obs, reward, view, depth_weight if confusions else 1.0)  # depth: inside the distance
     if not confusions:
-        return view.read(obs, reward, view)
-    if view.confusion == "depth":
-        return _object_to_goal(obs, reward, view, depth_weight)
-    q = view.read(obs, reward, view)
+        return q
     if view.confusion == "small":
         q = np.where(view.completion(q) < 0.25, view.start, q)
-    if view.confusion == "direction":
+    elif view.confusion == "direction":
         q = np.abs(q)
     elif view.confusion == "hammer":
         resting = np.linalg.norm(obs[:, 4:7] - obs[:, 11:14], axis=-1) < 0.08
