@@ -148,12 +148,67 @@ def _cmd_bench(args: argparse.Namespace) -> None:
 
 
 def _cmd_report(args: argparse.Namespace) -> None:
-    from corerl.analysis.report import load_runs, plot, table
+    from corerl.analysis.report import load_runs, plot, table, unfinished, write_csv
 
     runs = load_runs(args.run_dirs)
-    print(table(runs))
-    path = args.plot or Path(args.run_dirs[0]) / "report.png"
-    print(f"learning curves: {plot(runs, path)}")
+    text = table(runs)
+    missing = unfinished(args.run_dirs)
+    if missing:
+        text += f"\n\nNot in the tables ({len(missing)} trials not done): {', '.join(missing)}"
+    out = args.out or Path(args.run_dirs[0])
+    out.mkdir(parents=True, exist_ok=True)
+    sources = " ".join(str(d) for d in args.run_dirs)
+    (out / "report.md").write_text(f"# corerl report {sources}\n\n{text}\n")
+    print(text)
+    print(f"\nmarkdown: {out / 'report.md'}")
+    print(f"csv:      {write_csv(runs, out / 'report.csv')}")
+    print(f"curves:   {plot(runs, args.plot or out / 'report.png')}")
+
+
+def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
+    import shlex
+
+    from corerl.sweep import Grid, Resources, parse_set, plan_sweep, run_sweep
+
+    overrides = parse_set(args.settings)
+    if args.steps is not None:
+        if "steps" in overrides:
+            raise ConfigError("give --steps or --set steps=..., not both")
+        overrides["steps"] = (args.steps,)
+    grid = Grid(
+        tasks=tuple(_names(args.tasks, "--tasks")),
+        methods=tuple(_names(args.methods, "--methods")),
+        seeds=tuple(_number_list(args.seeds, "--seeds", int)),
+        preset=args.preset,
+        overrides=overrides,
+    )
+    resources = Resources(args.engine, args.address, args.cpus_per_trial, args.gpus_per_trial, args.max_concurrent)
+    checked = set()
+    for trial in plan_sweep(grid, args.out, resources, args.torch_threads):
+        key = json.dumps([dataclasses.asdict(trial.config.teacher), dataclasses.asdict(trial.config.frm)])
+        if key not in checked:  # each real endpoint once, before any trial starts
+            checked.add(key)
+            _check_endpoints(trial.config)
+    counts = run_sweep(
+        grid,
+        args.out,
+        resources,
+        command="corerl " + shlex.join(argv),
+        torch_threads=args.torch_threads,
+        retry_failed=args.retry_failed,
+        status_every=args.status_every,
+    )
+    print(json.dumps(counts))
+    return 1 if counts["failed"] else 0
+
+
+def _names(text: str, option: str) -> list[str]:
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    if not names:
+        raise ConfigError(f"{option} needs at least one name")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{option} repeats a name: {text}")
+    return names
 
 
 def _cmd_teacher_stats(args: argparse.Namespace) -> None:
@@ -332,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(requested_preset(argv)).parse_args(argv)
     try:
+        if args.command == "sweep":
+            return _cmd_sweep(args, argv)
         {
             "tasks": lambda: _cmd_tasks(),
             "methods": lambda: _cmd_methods(),

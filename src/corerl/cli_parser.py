@@ -257,6 +257,66 @@ def _add_train(sub, preset_name: str) -> None:
         _add_section(train, getattr(defaults, name), name + ".", docs[name], same_as)
 
 
+def _add_sweep(sub) -> None:
+    sweep = sub.add_parser(
+        "sweep",
+        help="run a grid of tasks x methods x seeds (x settings) into one folder, resumably (Ray or local)",
+        formatter_class=_Formatter,
+        usage="corerl sweep --tasks T[,T...] --methods M[,M...] --seeds S[,S...] --out DIR [--preset NAME]\n"
+        "                    [--steps N] [--set FIELD=V[,V...] ...] [--engine ray|local] [--cpus-per-trial C] ...",
+        description="One ordinary run folder per trial, named by its coordinates, and a manifest (sweep.json). "
+        "Rerunning the same command skips finished trials and continues started ones from their checkpoints.",
+    )
+    grid = sweep.add_argument_group("grid")
+    grid.add_argument("--tasks", required=True, help="comma-separated task names (corerl tasks)")
+    grid.add_argument("--methods", required=True, help="comma-separated method names (corerl methods)")
+    grid.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default: 0,1,2)")
+    grid.add_argument(
+        "--preset",
+        default=DEFAULT_PRESET,
+        choices=list(PRESETS),
+        metavar="NAME",
+        help=f"settings every trial starts from: {', '.join(PRESETS)} (default: {DEFAULT_PRESET})",
+    )
+    grid.add_argument("--steps", type=_int_at_least(1), default=None, help="= --set steps=N")
+    grid.add_argument(
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        metavar="FIELD=V[,V]",
+        help="a config field (dotted, as in config.json) and its values; several values make a grid axis "
+        "(e.g. --set rrm.kl_weight=0,5); repeatable",
+    )
+    grid.add_argument("--out", type=Path, required=True, metavar="DIR", help="the sweep folder (rerun: the same)")
+    place = sweep.add_argument_group("placement")
+    place.add_argument(
+        "--engine",
+        choices=["ray", "local"],
+        default="ray",
+        help="ray: a local Ray instance started here, or the cluster at --address; local: worker processes on "
+        "this machine, no Ray needed (default: ray)",
+    )
+    place.add_argument("--address", default=None, help="join this Ray cluster (e.g. ray://head:10001 or auto)")
+    place.add_argument(
+        "--cpus-per-trial", type=float, default=1.0, help="CPUs each trial holds; its torch threads (default: 1)"
+    )
+    place.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs (fractions allowed) (default: 0)")
+    place.add_argument(
+        "--max-concurrent",
+        type=_int_at_least(1),
+        default=None,
+        help="at most this many trials at once, e.g. for a provider's rate or budget (default: as many as fit)",
+    )
+    place.add_argument(
+        "--torch-threads", type=_int_at_least(1), default=None, help="torch threads per trial (default: its CPUs)"
+    )
+    place.add_argument("--retry-failed", action="store_true", help="run failed trials again (from their checkpoints)")
+    place.add_argument(
+        "--status-every", type=float, default=30.0, metavar="S", help="seconds between status lines (default: 30)"
+    )
+
+
 def requested_preset(argv: list[str]) -> str:
     """The ``--preset`` named in ``argv`` (the defaults ``train --help`` shows), else the default preset."""
     for i, arg in enumerate(argv):
@@ -345,7 +405,14 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         "--eval-every", type=_int_at_least(1), default=10_000, help="steps between evaluations (learning)"
     )
     bench.add_argument("--out", default="runs/bench-learning", help="folder of the runs and the plot (learning)")
-    report = sub.add_parser("report", help="paper-style table and learning curves of finished runs")
-    report.add_argument("run_dirs", type=Path, nargs="+", help="run folders (or folders holding runs)")
-    report.add_argument("--plot", type=Path, default=None, help="PNG path (default: report.png beside the first)")
+    _add_sweep(sub)
+    report = sub.add_parser(
+        "report",
+        help="paper-style tables (mean ± std, IQM with 95% CI, steps to 80%, feedback and cost) and learning curves",
+    )
+    report.add_argument("run_dirs", type=Path, nargs="+", help="run folders, a sweep folder, or folders holding runs")
+    report.add_argument(
+        "--out", type=Path, default=None, help="folder of report.md, report.csv, report.png (default: the first given)"
+    )
+    report.add_argument("--plot", type=Path, default=None, help="PNG path (default: OUT/report.png)")
     return parser

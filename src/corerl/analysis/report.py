@@ -1,19 +1,28 @@
-"""``corerl report``: a paper-style table (methods x tasks, mean +- std over seeds) and learning-curve plots."""
+"""``corerl report``: the paper's tables and learning curves from run folders or a sweep folder.
+
+Runs are grouped by task, method and the settings the method reads: runs whose configs differ in anything but the
+seed (and the bookkeeping of :data:`corerl.sweep.grid.BOOKKEEPING`) are never pooled, and the report names what
+differs. Every cell names its n.
+"""
 
 from __future__ import annotations
 
 import csv
 import json
 from collections import defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from corerl.analysis.stats import iqm, stratified_bootstrap_ci
 from corerl.errors import CheckpointError
+
+_SECTIONS_ALWAYS = ("sac", "scene")
 
 
 def load_runs(run_dirs: list[Path]) -> list[dict]:
-    """Summary plus metrics rows of every finished run folder given (folders holding runs are searched)."""
+    """Summary, metrics rows and config of every finished run folder given (folders holding runs are searched)."""
     runs = []
     for root in run_dirs:
         root = Path(root)
@@ -28,84 +37,246 @@ def load_runs(run_dirs: list[Path]) -> list[dict]:
             summary = json.loads((run / "summary.json").read_text())
             with (run / "metrics.csv").open(newline="") as f:
                 rows = list(csv.DictReader(f))
-            runs.append({"dir": run, "summary": summary, "rows": rows})
+            config_path = run / "config.json"
+            config = json.loads(config_path.read_text()) if config_path.exists() else {}
+            runs.append({"dir": run, "summary": summary, "rows": rows, "config": config})
     return runs
 
 
-def _metric(summary: dict) -> tuple[str, float]:
-    if summary.get("metric", "success") == "return":
-        return "return", summary["final_eval_return"]
-    return "success %", 100.0 * summary["final_eval_success"]
+def unfinished(run_dirs: list[Path]) -> list[str]:
+    """Trials of the sweep folders among ``run_dirs`` that are not done (with their state), for the report's note."""
+    from corerl.sweep.runner import MANIFEST, trial_state
+
+    notes = []
+    for root in map(Path, run_dirs):
+        if not (root / MANIFEST).exists():
+            continue
+        for trial in json.loads((root / MANIFEST).read_text())["trials"]:
+            state, step = trial_state(root / trial["name"], 0)
+            if state != "done":
+                notes.append(f"{trial['name']} ({state}{f' at step {step:,}' if step else ''})")
+    return notes
+
+
+def _learning_settings(config: dict, method: str) -> dict:
+    """The part of a run's config that can change what it learns: top-level settings but the bookkeeping, and the
+    sections the method reads."""
+    from corerl.config import METHOD_SECTIONS
+    from corerl.sweep.grid import BOOKKEEPING
+
+    sections = set(_SECTIONS_ALWAYS) | set(METHOD_SECTIONS.get(method, ()))
+    out = {}
+    for key, value in config.items():
+        if isinstance(value, dict):
+            if key in sections:
+                out[key] = value
+        elif key not in BOOKKEEPING and key not in ("task", "method"):
+            out[key] = value
+    return out
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        out.update(_flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {prefix + key: value})
+    return out
+
+
+@dataclass
+class Group:
+    """Runs of one task and one method with the same learning settings (they differ only in the seed)."""
+
+    task: str
+    method: str
+    label: str
+    runs: list[dict] = field(default_factory=list)
+
+    @property
+    def row(self) -> str:
+        """The table row: the paper's row name, and the differing settings when a method has several groups."""
+        return f"{self.method} ({self.label})" if self.label else self.method
+
+    @property
+    def metric(self) -> str:
+        return self.runs[0]["summary"].get("metric", "success")
+
+    def scores(self) -> np.ndarray:
+        """Final evaluation success in % (MetaWorld) or mean episode return (the deformable tasks), per run."""
+        key = "final_eval_return" if self.metric == "return" else "final_eval_success"
+        scale = 1.0 if self.metric == "return" else 100.0
+        return np.array([scale * float(r["summary"][key]) for r in self.runs])
+
+    def mean(self, key: str) -> float:
+        return float(np.mean([float(r["summary"].get(key) or 0) for r in self.runs]))
+
+
+def group_runs(runs: list[dict]) -> tuple[list[Group], list[str]]:
+    """Groups of runs that may be pooled, and one note per method whose runs of one task differ in settings.
+
+    A method's rows are labelled by the settings that differ between its runs of the same task (settings that differ
+    only from task to task, such as a preset per task family, name no row).
+    """
+    by_cell: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for run in runs:
+        by_cell[(run["summary"].get("paper_row") or run["summary"]["method"], run["summary"]["task"])].append(run)
+    flats = {id(r): _flat(_learning_settings(r["config"], r["summary"]["method"])) for r in runs}
+    differing: dict[str, dict[str, set]] = defaultdict(dict)
+    for (row, _), members in by_cell.items():
+        for key in sorted(set().union(*(flats[id(r)] for r in members))):
+            values = {json.dumps(flats[id(r)].get(key)) for r in members}
+            if len(values) > 1:
+                differing[row].setdefault(key, set()).update(values)
+    notes = []
+    for row, keys in differing.items():
+        shown = "; ".join(f"{key} ({', '.join(sorted(values))})" for key, values in keys.items())
+        notes.append(f"{row}: runs of one task differ in {shown}; each setting is its own row, never pooled")
+    groups: dict[tuple, Group] = {}
+    for (row, task), members in by_cell.items():
+        for run in members:
+            label = ", ".join(f"{k}={json.dumps(flats[id(run)].get(k))}" for k in differing.get(row, {}))
+            groups.setdefault((task, row, label), Group(task, row, label)).runs.append(run)
+    return list(groups.values()), notes
+
+
+def _cells(groups: list[Group]) -> tuple[list[str], list[str], dict[tuple[str, str], Group]]:
+    tasks = list(dict.fromkeys(g.task for g in groups))
+    rows = list(dict.fromkeys(g.row for g in groups))
+    return tasks, rows, {(g.row, g.task): g for g in groups}
+
+
+def _ci_text(values: np.ndarray, strata: list[np.ndarray] | None = None) -> str:
+    low, high = stratified_bootstrap_ci(strata if strata is not None else [values])
+    return f"{iqm(values):.1f} [{low:.1f}, {high:.1f}]"
+
+
+def tables(groups: list[Group]) -> str:
+    """Markdown: Table 1 (mean ± std and IQM with 95 % CI per task), steps to 80 %, Table 3 and Table 4."""
+    tasks, rows, cells = _cells(groups)
+    short = [t.split("/")[-1] for t in tasks]
+    success_tasks = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
+    aggregate = len(success_tasks) > 1
+    head = "| method | " + " | ".join(short) + (" | MetaWorld IQM [95% CI] |" if aggregate else " |")
+    bar = "|---|" + "---|" * (len(tasks) + aggregate)
+    out = [
+        "**Final evaluation: success % (MetaWorld), episode reward (deformable tasks)**; mean ± std over seeds "
+        "(n = seeds), then IQM [95 % stratified-bootstrap CI]",
+        "",
+        head,
+        bar,
+    ]
+    for row in rows:
+        line = [row]
+        for task in tasks:
+            g = cells.get((row, task))
+            if g is None:
+                line.append("-")
+                continue
+            s = g.scores()
+            line.append(f"{s.mean():.1f} ± {s.std():.1f} (n={len(s)}); IQM {_ci_text(s)}")
+        if aggregate:
+            strata = [cells[(row, t)].scores() for t in success_tasks if (row, t) in cells]
+            n = sum(len(s) for s in strata)
+            complete = len(strata) == len(success_tasks)
+            line.append(f"{_ci_text(np.concatenate(strata), strata)} (n={n})" if complete else "- (not every task)")
+        out.append("| " + " | ".join(line) + " |")
+    out += ["", "**Steps to 80 % success** (mean over the runs that reached it; reached / n)", ""]
+    out += ["| method | " + " | ".join(short) + " |", "|---|" + "---|" * len(tasks)]
+    for row in rows:
+        line = [row]
+        for task in tasks:
+            g = cells.get((row, task))
+            if g is None:
+                line.append("-")
+                continue
+            steps = [r["summary"].get("steps_to_80pct_success") for r in g.runs]
+            reached = [s for s in steps if s is not None]
+            line.append(f"{np.mean(reached):,.0f} ({len(reached)}/{len(steps)})" if reached else f"- (0/{len(steps)})")
+        out.append("| " + " | ".join(line) + " |")
+    out += [
+        "",
+        "**Feedback and cost** (Tables 3 and 4; mean per run over all of a row's runs)",
+        "",
+        "| method | n | labels | images | tokens | $ | hours | env steps |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        members = [r for g in groups if g.row == row for r in g.runs]
+
+        def mean(key: str, default: str | None = None, runs=members) -> float:
+            return float(np.mean([float(r["summary"].get(key, r["summary"].get(default or key)) or 0) for r in runs]))
+
+        out.append(
+            f"| {row} | {len(members)} | {mean('labels'):.0f} | {mean('images_queried', 'images_sent'):.0f} | "
+            f"{mean('tokens'):.0f} | {mean('cost_usd'):.4f} | {mean('wall_hours'):.3f} | "
+            f"{mean('env_steps_total', 'steps'):,.0f} |"
+        )
+    return "\n".join(out)
 
 
 def table(runs: list[dict]) -> str:
-    """Markdown table: one row per method, one column per task, mean +- std of the final metric over seeds."""
-    cells: dict[tuple[str, str], list[float]] = defaultdict(list)
-    extra: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    tasks, methods = [], []
-    for run in runs:
-        s = run["summary"]
-        task, method = s["task"], s.get("paper_row") or s["method"]
-        tasks += [task] if task not in tasks else []
-        methods += [method] if method not in methods else []
-        cells[(method, task)].append(_metric(s)[1])
-        for key in ("labels", "tokens", "cost_usd", "wall_hours"):
-            extra[method][key].append(float(s.get(key) or 0))
-        extra[method]["env_steps"].append(float(s.get("env_steps_total", s["steps"])))  # candidate trainings too
-        # images the labeler was shown (paper Table 3); runs of older versions only recorded images sent to an API
-        extra[method]["images"].append(float(s.get("images_queried", s.get("images_sent")) or 0))
-    short = [t.split("/")[-1] for t in tasks]
-    head = "| method | " + " | ".join(short) + " | labels | images | tokens | $ | hours | env steps |"
-    lines = [head, "|" + "---|" * (len(tasks) + 7)]
-    for method in methods:
-        row = [method]
-        for task in tasks:
-            values = cells.get((method, task))
-            row.append("-" if not values else f"{np.mean(values):.1f} ± {np.std(values):.1f} (n={len(values)})")
-        e = extra[method]
-        row += [
-            f"{np.mean(e['labels']):.0f}",
-            f"{np.mean(e['images']):.0f}",
-            f"{np.mean(e['tokens']):.0f}",
-            f"{np.mean(e['cost_usd']):.4f}",
-            f"{np.mean(e['wall_hours']):.3f}",
-            f"{np.mean(e['env_steps']):.0f}",
-        ]
-        lines.append("| " + " | ".join(row) + " |")
+    """The report's markdown for ``runs``: tables, notes on settings that differ, and the stand-ins used."""
+    groups, notes = group_runs(runs)
+    text = tables(groups)
+    if notes:
+        text += "\n\n" + "\n".join(f"Note: {n}" for n in notes)
     stand_ins = sorted({x for r in runs for x in r["summary"].get("offline_stand_ins", [])})
     if stand_ins:
-        lines.append("")
-        lines.append(f"Offline stand-ins were used for: {', '.join(stand_ins)} (not a real LLM/VLM).")
-    return "\n".join(lines)
+        text += f"\n\nOffline stand-ins were used for: {', '.join(stand_ins)} (not a real LLM/VLM)."
+    return text
+
+
+def write_csv(runs: list[dict], path: Path) -> Path:
+    """One CSV row per (task, method, settings) group: n, seeds, mean, std, IQM and its CI, steps to 80 %, costs."""
+    groups, _ = group_runs(runs)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(
+            ["task", "method", "settings", "metric", "n", "seeds", "mean", "std", "iqm", "iqm_ci_low", "iqm_ci_high"]
+            + ["steps_to_80pct_mean", "reached_80pct", "labels", "images", "tokens", "cost_usd", "wall_hours"]
+        )
+        for g in groups:
+            s = g.scores()
+            low, high = stratified_bootstrap_ci([s])
+            steps = [r["summary"].get("steps_to_80pct_success") for r in g.runs]
+            reached = [x for x in steps if x is not None]
+            writer.writerow(
+                [g.task, g.method, g.label, g.metric, len(s), " ".join(str(r["summary"]["seed"]) for r in g.runs)]
+                + [f"{s.mean():.4f}", f"{s.std():.4f}", f"{iqm(s):.4f}", f"{low:.4f}", f"{high:.4f}"]
+                + [f"{np.mean(reached):.0f}" if reached else "", len(reached), f"{g.mean('labels'):.1f}"]
+                + [f"{g.mean('images_queried'):.1f}", f"{g.mean('tokens'):.1f}", f"{g.mean('cost_usd'):.6f}"]
+                + [f"{g.mean('wall_hours'):.4f}"]
+            )
+    return path
 
 
 def plot(runs: list[dict], path: Path) -> Path:
-    """Per task: eval success (mean +- std over seeds per method) and, per run, formal/residual episode returns."""
+    """Per task: eval success (mean ± std band over seeds per row) and, per row, formal/residual episode returns."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tasks = list(dict.fromkeys(r["summary"]["task"] for r in runs))
+    groups, _ = group_runs(runs)
+    tasks = list(dict.fromkeys(g.task for g in groups))
     fig, axes = plt.subplots(2, len(tasks), figsize=(5.5 * len(tasks), 7.5), squeeze=False)
     for col, task in enumerate(tasks):
         top, bottom = axes[0][col], axes[1][col]
-        by_method: dict[str, list[dict]] = defaultdict(list)
-        for run in runs:
-            if run["summary"]["task"] == task:
-                by_method[run["summary"].get("paper_row") or run["summary"]["method"]].append(run)
-        for method, group in by_method.items():
-            curves = [[(c["step"], 100 * c["success"]) for c in r["summary"]["eval_curve"]] for r in group]
+        for g in (g for g in groups if g.task == task):
+            scale, name = (1.0, "reward") if g.metric == "return" else (100.0, "success")
+            key = "return" if g.metric == "return" else "success"
+            curves = [[(c["step"], scale * c[key]) for c in r["summary"]["eval_curve"]] for r in g.runs]
             steps = sorted({s for c in curves for s, _ in c})
             values = np.array([[dict(c).get(s, np.nan) for s in steps] for c in curves])
             mean, std = np.nanmean(values, 0), np.nanstd(values, 0)
-            line = top.plot(steps, mean, marker="o", ms=3, label=f"{method} success (n={len(group)})")[0]
-            if len(group) > 1:
+            line = top.plot(steps, mean, marker="o", ms=3, label=f"{g.row} {name} (n={len(g.runs)})")[0]
+            if len(g.runs) > 1:
                 top.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
             progress = [
-                [(c["step"], 100 * c["progress"]) for c in r["summary"]["eval_curve"] if "progress" in c] for r in group
+                [(c["step"], 100 * c["progress"]) for c in r["summary"]["eval_curve"] if "progress" in c]
+                for r in g.runs
             ]
-            if any(progress):
+            if any(progress) and g.metric != "return":
                 values = np.array([[dict(c).get(s, np.nan) for s in steps] for c in progress])
                 top.plot(
                     steps,
@@ -113,32 +284,39 @@ def plot(runs: list[dict], path: Path) -> Path:
                     ls="--",
                     color=line.get_color(),
                     lw=1,
-                    label=f"{method} true progress at episode end",
+                    label=f"{g.row} true progress at episode end",
                 )
-            for r in group[:1]:
-                parts = [k for k in ("formal", "residual") if any(x.get(f"{k}_return") for x in r["rows"])]
-                if parts:  # only the components the method has; the sum only when it has both
-                    x = [int(row["step"]) for row in r["rows"]]
-                    values = {k: np.array([float(row[f"{k}_return"] or 0) for row in r["rows"]]) for k in parts}
-                    for k in parts:
-                        bottom.plot(x, values[k], label=f"{method}: {k}", lw=1)
-                    if len(parts) == 2:
-                        bottom.plot(x, values["formal"] + values["residual"], label=f"{method}: sum", lw=1.5)
+            _component_curves(bottom, g)
         top.set_title(task)
-        top.set_ylabel("eval success / progress (%)")
-        top.set_ylim(-5, 105)
+        top.set_ylabel("eval success / progress (%)" if top.lines and groups[0].metric != "return" else "eval")
+        if all(g.metric != "return" for g in groups if g.task == task):
+            top.set_ylim(-5, 105)
         top.grid(alpha=0.3)
         top.legend(fontsize=8)
         bottom.set_xlabel("env steps")
-        bottom.set_ylabel("episode reward (as collected)")
+        bottom.set_ylabel("episode reward (as collected), first seed")
         bottom.grid(alpha=0.3)
         if bottom.lines:
             bottom.legend(fontsize=7)
     stand_ins = sorted({x for r in runs for x in r["summary"].get("offline_stand_ins", [])})
     if stand_ins:
-        fig.suptitle(f"offline stand-ins used for: {', '.join(stand_ins)}", fontsize=9)
+        fig.suptitle(f"offline stand-ins used for: {', '.join(stand_ins)}; bands: ± std over seeds", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _component_curves(axis, group: Group) -> None:
+    """The first run's formal and residual episode returns (and their sum, when the method has both)."""
+    run = group.runs[0]
+    parts = [k for k in ("formal", "residual") if any(x.get(f"{k}_return") for x in run["rows"])]
+    if not parts:
+        return
+    x = [int(row["step"]) for row in run["rows"]]
+    values = {k: np.array([float(row[f"{k}_return"] or 0) for row in run["rows"]]) for k in parts}
+    for k in parts:
+        axis.plot(x, values[k], label=f"{group.row}: {k}", lw=1)
+    if len(parts) == 2:
+        axis.plot(x, values["formal"] + values["residual"], label=f"{group.row}: sum", lw=1.5)

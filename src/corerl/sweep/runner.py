@@ -1,0 +1,229 @@
+"""``corerl sweep``: run a grid of trials into one folder, resumably, and show how far it is."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import socket
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from corerl.config import to_json
+from corerl.errors import ConfigError
+from corerl.sweep.engines import FAILED, Engine, LocalEngine, RayEngine
+from corerl.sweep.grid import Grid, Trial, check_existing, trials
+
+MANIFEST = "sweep.json"
+"""The sweep folder's manifest: the grid, every trial's name and coordinates, each invocation's command, engine,
+corerl version and machine."""
+
+
+@dataclass(frozen=True)
+class Resources:
+    """How trials are placed: engine, cluster address, CPUs and GPUs per trial, concurrency cap."""
+
+    engine: str = "ray"
+    address: str | None = None
+    cpus_per_trial: float = 1.0
+    gpus_per_trial: float = 0.0
+    max_concurrent: int | None = None
+
+
+def trial_state(folder: Path, steps: int) -> tuple[str, int]:
+    """``("done" | "failed" | "started" | "queued", steps done)`` of a trial folder, read off its files."""
+    if (folder / "summary.json").exists():
+        return "done", steps
+    if (folder / FAILED).exists():
+        return "failed", _last_step(folder)
+    if (folder / "checkpoints").exists() or (folder / "metrics.csv").exists():
+        return "started", _last_step(folder)
+    return "queued", 0
+
+
+def _last_step(folder: Path) -> int:
+    path = folder / "metrics.csv"
+    if not path.exists():
+        return 0
+    lines = path.read_text().strip().splitlines()
+    try:
+        return int(lines[-1].split(",", 1)[0]) if len(lines) > 1 else 0
+    except ValueError:
+        return 0
+
+
+def _machine() -> dict:
+    import torch
+
+    return {
+        "host": socket.gethostname(),
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+    }
+
+
+def _write_manifest(out: Path, grid: Grid, plan: list[Trial], command: str, resources: Resources) -> None:
+    from corerl import __version__
+
+    path = out / MANIFEST
+    manifest = json.loads(path.read_text()) if path.exists() else {"created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    manifest["grid"] = grid.to_dict()
+    manifest["trials"] = [{"name": t.name, **t.coordinates} for t in plan]
+    manifest.setdefault("invocations", []).append(
+        {
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "command": command,
+            "engine": resources.__dict__,
+            "corerl_version": __version__,
+            "machine": _machine(),
+        }
+    )
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(manifest, indent=2))
+    tmp.replace(path)
+
+
+def plan_sweep(grid: Grid, out: Path, resources: Resources, torch_threads: int | None = None) -> list[Trial]:
+    """Every trial of ``grid`` with its config checked, and every existing trial folder in ``out`` checked to hold
+    the same config (a rerun continues, never mixes). All before any work; raises ConfigError."""
+    if resources.engine == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise ConfigError(
+                "--engine ray needs Ray, which is not installed: pip install 'corerl[sweep]', "
+                "or run the trials on this machine with --engine local"
+            )
+    elif resources.address:
+        raise ConfigError("--address joins a Ray cluster; it needs --engine ray")
+    if resources.cpus_per_trial <= 0 or resources.gpus_per_trial < 0:
+        raise ConfigError("--cpus-per-trial must be > 0 and --gpus-per-trial >= 0")
+    if resources.engine == "local" and resources.gpus_per_trial > 0:
+        raise ConfigError("--gpus-per-trial needs --engine ray (the local engine places CPUs only)")
+    defaults = {
+        "progress_bar": False,
+        "torch_threads": torch_threads or max(1, int(resources.cpus_per_trial)),
+    }
+    if resources.gpus_per_trial > 0:
+        defaults["device"] = "cuda"
+    plan = trials(grid, defaults)
+    for trial in plan:
+        check_existing(trial, out / trial.name)
+    return plan
+
+
+def _duration(seconds: float) -> str:
+    if seconds >= 5400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
+
+
+class _Progress:
+    """The status line: trials done / running / failed / queued, steps of each running trial, ETA."""
+
+    def __init__(self, out: Path, plan: list[Trial], write: Callable[[str], None]) -> None:
+        self.out, self.plan, self.write = out, plan, write
+        self.start = time.time()
+        self.first = {t.name: trial_state(out / t.name, t.config.steps)[1] for t in plan}
+
+    def line(self, running: set[str]) -> str:
+        counts = {"done": 0, "failed": 0, "running": 0, "queued": 0}
+        remaining, advanced, shown = 0, 0, []
+        for trial in self.plan:
+            state, step = trial_state(self.out / trial.name, trial.config.steps)
+            state = "running" if trial.name in running and state != "done" else state
+            counts["queued" if state == "started" else state] += 1
+            advanced += step - self.first[trial.name]
+            if state in ("running", "started", "queued"):
+                remaining += trial.config.steps - step
+            if state == "running":
+                shown.append(f"{trial.name} {step:,}/{trial.config.steps:,}")
+        elapsed = time.time() - self.start
+        eta = _duration(remaining * elapsed / advanced) if advanced > 0 and remaining else "-"
+        text = (
+            f"[{time.strftime('%H:%M:%S')}] sweep {self.out}: {counts['done']}/{len(self.plan)} done, "
+            f"{counts['running']} running, {counts['failed']} failed, {counts['queued']} queued; ETA {eta}"
+        )
+        return text + "".join(f"\n    {s}" for s in shown)
+
+
+def run_sweep(
+    grid: Grid,
+    out: Path,
+    resources: Resources,
+    command: str = "",
+    torch_threads: int | None = None,
+    retry_failed: bool = False,
+    status_every: float = 30.0,
+    write: Callable[[str], None] | None = None,
+) -> dict[str, int]:
+    """Run every trial of ``grid`` not yet done into ``out``; returns the counts ``{"done", "failed", "ran"}``.
+
+    Finished trials are skipped, started ones continue from their checkpoints, failed ones are skipped unless
+    ``retry_failed``. A trial that fails is recorded (``failed.json``) while the others go on.
+    """
+    write = write or (lambda text: print(text, file=sys.stderr, flush=True))
+    plan = plan_sweep(grid, out, resources, torch_threads)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_manifest(out, grid, plan, command, resources)
+    todo = []
+    for trial in plan:
+        folder = out / trial.name
+        state, _ = trial_state(folder, trial.config.steps)
+        if state == "failed" and retry_failed:
+            (folder / FAILED).unlink()
+            state = "started"
+        if state in ("started", "queued"):
+            todo.append(trial)
+    progress = _Progress(out, plan, write)
+    if not todo:
+        write(progress.line(set()) + "\n  nothing to run" + ("" if retry_failed else _failed_hint(out, plan)))
+        return _counts(out, plan, ran=0)
+    engine: Engine = (
+        LocalEngine(max(1, resources.max_concurrent or int((os.cpu_count() or 1) // resources.cpus_per_trial) or 1))
+        if resources.engine == "local"
+        else RayEngine(resources.address, resources.cpus_per_trial, resources.gpus_per_trial, resources.max_concurrent)
+    )
+    write(f"sweep {out}: {len(plan)} trials, {len(todo)} to run, {engine.slots} at a time ({resources.engine})")
+    running: dict = {}
+    last, submitted = 0.0, 0
+    try:
+        while todo or running:
+            while todo and len(running) < engine.slots:
+                trial = todo.pop(0)
+                running[engine.submit(str(out / trial.name), to_json(trial.config))] = trial
+                submitted += 1
+            for handle in engine.wait(list(running), timeout=max(0.5, min(status_every, 5.0))):
+                trial = running.pop(handle)
+                result = engine.result(handle)
+                if result["status"] != "done":
+                    folder = out / trial.name
+                    if not (folder / FAILED).exists():
+                        (folder / FAILED).write_text(json.dumps({"error": result["error"]}, indent=2))
+                    write(f"  trial {trial.name} failed: {result['error']}")
+                else:
+                    write(f"  trial {trial.name} done in {_duration(result['seconds'])}")
+            if time.time() - last >= status_every:
+                write(progress.line({t.name for t in running.values()}))
+                last = time.time()
+    finally:
+        engine.shutdown()
+    write(progress.line(set()) + _failed_hint(out, plan))
+    return _counts(out, plan, ran=submitted)
+
+
+def _failed_hint(out: Path, plan: list[Trial]) -> str:
+    failed = [t.name for t in plan if trial_state(out / t.name, t.config.steps)[0] == "failed"]
+    if not failed:
+        return ""
+    return f"\n  failed: {', '.join(failed)} (errors in their {FAILED}; rerun with --retry-failed)"
+
+
+def _counts(out: Path, plan: list[Trial], ran: int) -> dict[str, int]:
+    states = [trial_state(out / t.name, t.config.steps)[0] for t in plan]
+    return {"done": states.count("done"), "failed": states.count("failed"), "ran": ran, "trials": len(plan)}

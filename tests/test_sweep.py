@@ -1,0 +1,237 @@
+"""``corerl sweep``: the grid, local Ray, resume after kill -9, failed trials; ``corerl report`` on a sweep."""
+
+import csv
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corerl.cli import main
+from corerl.config import to_json
+from corerl.errors import ConfigError
+from corerl.sweep import Grid, Resources, parse_set, plan_sweep, trials
+
+TASKS = "metaworld/drawer-open,metaworld/button-press"
+GRID = ["--tasks", TASKS, "--methods", "rrm", "--seeds", "0,1", "--preset", "smoke"]
+NAMES = [
+    f"metaworld-{task}_rrm_s{seed}" for seed in (0, 1) for task in ("drawer-open", "button-press")
+]  # seed-major order
+WALL = {"steps_per_s", "wall_s"}
+
+
+def _metrics(folder: Path) -> list[dict]:
+    with (folder / "metrics.csv").open(newline="") as f:
+        return [{k: v for k, v in row.items() if k not in WALL} for row in csv.DictReader(f)]
+
+
+def _labels(folder: Path) -> list[tuple]:
+    with sqlite3.connect(folder / "preferences.sqlite") as db:
+        return db.execute("SELECT query_id, y, step FROM labels ORDER BY rowid").fetchall()
+
+
+def test_the_grid_is_seed_major_typed_and_named_by_its_coordinates():
+    overrides = parse_set(["rrm.kl-weight=0,5", "steps=700", "video=false"])
+    assert overrides == {"rrm.kl_weight": (0.0, 5.0), "steps": (700,), "video": (False,)}
+    grid = Grid(("metaworld/drawer-open", "metaworld/soccer"), ("core",), (0, 1), "smoke", overrides)
+    plan = trials(grid)
+    assert len(plan) == 2 * 2 * 2
+    assert [t.name for t in plan[:4]] == [
+        "metaworld-drawer-open_core_rrm.kl_weight=0_s0",
+        "metaworld-drawer-open_core_rrm.kl_weight=5_s0",
+        "metaworld-soccer_core_rrm.kl_weight=0_s0",
+        "metaworld-soccer_core_rrm.kl_weight=5_s0",
+    ]
+    assert [t.config.seed for t in plan] == [0] * 4 + [1] * 4
+    assert {t.config.rrm.kl_weight for t in plan} == {0.0, 5.0}
+    assert all(t.config.steps == 700 and t.config.video is False for t in plan)
+
+
+@pytest.mark.parametrize(
+    "items, message",
+    [
+        (["rrm.nope=1"], "no setting 'nope' in rrm"),
+        (["rrm=1"], "is a section"),
+        (["sac.lr=fast"], "'fast' is not a number"),
+        (["steps"], "FIELD=VALUE"),
+        (["task=metaworld/soccer"], "--tasks"),
+    ],
+)
+def test_a_bad_set_is_one_line(items, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_set(items)
+
+
+def test_a_bad_value_names_its_trial_before_any_work(tmp_path, capsys):
+    argv = ["sweep", *GRID, "--set", "rrm.segment=900", "--out", str(tmp_path / "s"), "--engine", "local"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "trial metaworld-drawer-open_rrm_s0" in err and "--rrm.segment" in err
+    assert not (tmp_path / "s").exists()
+
+
+def test_without_ray_the_sweep_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name, *a))
+    assert main(["sweep", *GRID, "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'corerl[sweep]'" in err and "--engine local" in err
+
+
+@pytest.fixture(scope="module")
+def reference_sweep(tmp_path_factory):
+    """The smoke sweep under local Ray, uninterrupted: 2 tasks x rrm x 2 seeds."""
+    out = tmp_path_factory.mktemp("sweep") / "ref"
+    assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
+    return out
+
+
+def test_a_smoke_sweep_under_local_ray_finishes_and_a_rerun_does_no_work(reference_sweep, capsys):
+    manifest = json.loads((reference_sweep / "sweep.json").read_text())
+    assert [t["name"] for t in manifest["trials"]] == NAMES
+    assert manifest["invocations"][0]["engine"]["engine"] == "ray" and manifest["invocations"][0]["corerl_version"]
+    for name in NAMES:
+        config = json.loads((reference_sweep / name / "config.json").read_text())
+        assert config["torch_threads"] == 1 and config["progress_bar"] is False
+        assert json.loads((reference_sweep / name / "summary.json").read_text())["steps"] == 1000
+    stamps = {n: (reference_sweep / n / "summary.json").stat().st_mtime_ns for n in NAMES}
+    capsys.readouterr()
+    started = time.perf_counter()
+    assert main(["sweep", *GRID, "--out", str(reference_sweep)]) == 0
+    assert time.perf_counter() - started < 15  # no Ray started, no trial run
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == {
+        "done": 4,
+        "failed": 0,
+        "ran": 0,
+        "trials": 4,
+    }
+    assert stamps == {n: (reference_sweep / n / "summary.json").stat().st_mtime_ns for n in NAMES}
+
+
+def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(reference_sweep, tmp_path):
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "corerl", "sweep", *GRID, "--out", str(out), "--status-every", "2"]
+    proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    try:
+        while time.time() < deadline:  # one trial finished, another past its mid-run checkpoint (step 500)
+            done = [n for n in NAMES if (out / n / "summary.json").exists()]
+            mid = [n for n in NAMES if n not in done and (out / n / "metrics.csv").exists() and len(_metrics(out / n))]
+            if done and mid:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the sweep reached no mid-run state in time")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    killed_in = mid[0]
+    assert not (out / killed_in / "summary.json").exists()
+    finished_first = {n: (out / n / "summary.json").stat().st_mtime_ns for n in done}
+    assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
+    for name in NAMES:
+        assert _metrics(out / name) == _metrics(reference_sweep / name), name
+        assert _labels(out / name) == _labels(reference_sweep / name), name
+        assert len(_labels(out / name)) == 12
+    assert finished_first == {n: (out / n / "summary.json").stat().st_mtime_ns for n in done}  # not redone
+    assert len(json.loads((out / "sweep.json").read_text())["invocations"]) == 2
+
+
+def test_a_failing_trial_is_recorded_while_the_others_finish(tmp_path, capsys):
+    grid = Grid(("metaworld/drawer-open",), ("env-dense",), (0, 1), "smoke", {"steps": (600,)})
+    out = tmp_path / "s"
+    broken = plan_sweep(grid, out, Resources("local"))[1]
+    folder = out / broken.name
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / "config.json").write_text(to_json(broken.config))
+    (folder / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
+    argv = ["sweep", "--tasks", "metaworld/drawer-open", "--methods", "env-dense", "--seeds", "0,1"]
+    argv += ["--preset", "smoke", "--steps", "600", "--out", str(out), "--engine", "local"]
+    assert main(argv) == 1
+    assert json.loads(capsys.readouterr().out.strip())["failed"] == 1
+    assert "CheckpointError" in json.loads((folder / "failed.json").read_text())["error"]
+    assert (out / "metaworld-drawer-open_env-dense_s0" / "summary.json").exists()
+    assert main(argv) == 1  # a failed trial stays failed until --retry-failed
+    (folder / "checkpoints" / "latest.pt").unlink()
+    assert main([*argv, "--retry-failed"]) == 0
+    assert json.loads((folder / "summary.json").read_text())["steps"] == 600
+    assert not (folder / "failed.json").exists()
+
+
+def test_a_rerun_with_other_settings_is_refused(reference_sweep, capsys):
+    assert main(["sweep", *GRID, "--steps", "1200", "--out", str(reference_sweep), "--engine", "local"]) == 2
+    assert "holds a run with other settings (--steps differ)" in capsys.readouterr().err
+
+
+def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_path, capsys):
+    assert main(["report", str(reference_sweep), "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| RRM |")]
+    assert rows and rows[0].count("(n=2)") == 2 and "IQM" in rows[0] and "[" in rows[0]
+    assert "| RRM | 4 | 12 |" in out  # Table 3: 4 runs, 12 labels each
+    with (tmp_path / "r" / "report.csv").open(newline="") as f:
+        table = list(csv.DictReader(f))
+    assert sorted((r["task"], r["n"], r["seeds"]) for r in table) == [
+        ("metaworld/button-press", "2", "0 1"),
+        ("metaworld/drawer-open", "2", "0 1"),
+    ]
+    assert (tmp_path / "r" / "report.png").stat().st_size > 10_000
+    assert (tmp_path / "r" / "report.md").read_text().startswith("# corerl report")
+
+
+def _fake_run(folder: Path, seed: int, success: float, kl_weight: float = 5.0, threads: int = 1) -> None:
+    from corerl.config import apply_overrides, preset
+
+    config = apply_overrides(
+        preset("smoke"),
+        {"method": "rrm", "seed": seed, "torch_threads": threads, "rrm": {"kl_weight": kl_weight}},
+    )
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(to_json(config))
+    (folder / "metrics.csv").write_text("step,episode\n500,1\n")
+    curve = [{"step": 500, "success": success, "return": 1.0, "progress": 0.5}]
+    summary = {"task": config.task, "method": "rrm", "paper_row": "RRM", "seed": seed, "metric": "success"}
+    summary |= {"steps": 500, "final_eval_success": success, "final_eval_return": 1.0, "eval_curve": curve}
+    summary |= {"steps_to_80pct_success": 500 if success >= 0.8 else None, "labels": 10}
+    (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def test_report_never_pools_runs_whose_settings_differ(tmp_path, capsys):
+    for seed, success in enumerate((0.0, 1.0, 1.0, 1.0)):  # IQM of 0, 100, 100, 100 = 100; mean 75
+        _fake_run(tmp_path / f"a{seed}", seed, success, threads=1 + seed % 2)  # threads are bookkeeping: pooled
+    _fake_run(tmp_path / "b0", 0, 0.2, kl_weight=0.0)
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    pooled = next(line for line in out.splitlines() if line.startswith("| RRM (rrm.kl_weight=5.0) |"))
+    assert "75.0 ± 43.3 (n=4); IQM 100.0 [" in pooled
+    alone = next(line for line in out.splitlines() if line.startswith("| RRM (rrm.kl_weight=0.0) |"))
+    assert "20.0 ± 0.0 (n=1); IQM 20.0 [20.0, 20.0]" in alone
+    assert "runs of one task differ in rrm.kl_weight (0.0, 5.0)" in out
+    assert "500 (3/4)" in out  # steps to 80 %: the three runs that reached it
+
+
+def test_iqm_and_its_stratified_bootstrap_interval():
+    from scipy.stats import trim_mean
+
+    from corerl.analysis.stats import _iqm_rows, iqm, stratified_bootstrap_ci
+
+    assert iqm(np.arange(1, 9)) == pytest.approx(4.5)  # middle half of 1..8: 3, 4, 5, 6
+    assert iqm([1.0, 2.0, 9.0]) == pytest.approx(4.0)  # fewer than 4 runs: nothing trimmed
+    assert stratified_bootstrap_ci([[3.0], [7.0]]) == (5.0, 5.0)  # one run per task: no spread to resample
+    low, high = stratified_bootstrap_ci([np.arange(20.0)])
+    assert low < iqm(np.arange(20.0)) < high and 4 < low < 9.5 < high < 15
+    rng = np.random.default_rng(1)
+    wide = stratified_bootstrap_ci([rng.normal(0, 10, 10)])
+    narrow = stratified_bootstrap_ci([rng.normal(0, 1, 10)])
+    assert wide[1] - wide[0] > 5 * (narrow[1] - narrow[0])
+    for n in range(1, 13):  # the vectorised IQM of the bootstrap is scipy's trimmed mean, row by row
+        rows = rng.normal(size=(5, n))
+        assert _iqm_rows(rows) == pytest.approx([trim_mean(r, 0.25) for r in rows])
