@@ -6,7 +6,7 @@ import pytest
 
 from corerl.cli import main
 from corerl.config import apply_overrides, preset
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 
 
 def test_teacher_stats_prints_the_three_shares(capsys):

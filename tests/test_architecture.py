@@ -13,7 +13,7 @@ from corerl import checkpoint
 from corerl.config import apply_overrides, preset
 from corerl.errors import CheckpointError
 from corerl.interface import BufferView, Every, Once, RunContext
-from corerl.train import CHECKPOINT, Trainer
+from corerl.trainer import CHECKPOINT, Trainer
 from corerl.truth import GroundTruth
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "corerl"
@@ -24,7 +24,7 @@ def _smoke(**kw):
 
 
 def test_the_training_loop_names_no_module():
-    text = (SRC / "train.py").read_text()
+    text = (SRC / "trainer.py").read_text()
     assert not re.search(r'"formal"|"residual"|"feedback"', text)
     for folder in ("modules", "methods"):  # modules and methods never see a trainer
         for path in (SRC / folder).glob("*.py"):
@@ -77,11 +77,11 @@ def _reaches(graph, start, goal) -> bool:
 
 def test_no_import_cycle_through_the_trainer_and_layers_point_one_way():
     graph = _graph()
-    assert "corerl.methods" in graph["corerl.train"]  # the check sees real edges
-    assert not _reaches(graph, "corerl.train", "corerl.train")
+    assert "corerl.methods" in graph["corerl.trainer"]  # the check sees real edges
+    assert not _reaches(graph, "corerl.trainer", "corerl.trainer")
     for lower in [m for m in graph if m.startswith(("corerl.modules", "corerl.rewards", "corerl.feedback"))]:
         assert not _reaches(graph, lower, "corerl.methods"), lower
-        assert not _reaches(graph, lower, "corerl.train"), lower
+        assert not _reaches(graph, lower, "corerl.trainer"), lower
     for module in [m for m in graph if m.startswith(("corerl.rewards", "corerl.feedback"))]:
         assert not _reaches(graph, module, "corerl.modules"), module
 

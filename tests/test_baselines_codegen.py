@@ -14,7 +14,7 @@ from corerl.errors import ConfigError
 from corerl.modules.clip_score import clip_reward
 from corerl.rewards.text_feedback import critique
 from corerl.tasks import environment_source, task_names
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 from tests.fake_openai import FakeOpenAI
 from tests.tiny_clip import make_tiny_clip
 

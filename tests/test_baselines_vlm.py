@@ -19,7 +19,7 @@ from corerl.modules.pebble import knn_state_entropy
 from corerl.preferences import PreferenceStore, RatingStore
 from corerl.rewards.rating import inverse_frequency_weights, rating_logits, rating_loss, stratified_batches
 from corerl.rewards.rime import RimeFilter
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 from corerl.types import Segment
 from tests.fake_openai import FakeOpenAI
 

@@ -93,13 +93,13 @@ class _Stop(CorerlError):
 
 
 def test_a_bare_train_says_what_it_will_run(monkeypatch, tmp_path, capsys):
-    import corerl.train
+    import corerl.trainer
 
     def stop(*args, **kwargs):
         raise _Stop("stopped by the test")
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(corerl.train, "Trainer", stop)
+    monkeypatch.setattr(corerl.trainer, "Trainer", stop)
     assert main(["train"]) == 2
     first = capsys.readouterr().err.splitlines()[0]
     assert "env-dense on metaworld/drawer-open" in first and "--preset metaworld" in first

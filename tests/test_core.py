@@ -8,7 +8,7 @@ import torch
 
 from corerl.config import apply_overrides, preset
 from corerl.preferences import PreferenceStore
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 
 
 def _smoke(**kw):

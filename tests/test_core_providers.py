@@ -6,7 +6,7 @@ import pytest
 
 from corerl.config import apply_overrides, preset
 from corerl.preferences import PreferenceStore
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 from tests.fake_openai import FakeOpenAI
 
 CODE = """Analysis: the hand must reach the handle, then pull it.

@@ -137,7 +137,7 @@ def test_env_dense_trains_on_the_rope(tmp_path):
 
     from corerl.config import SACConfig
     from corerl.rl.sac import SAC
-    from corerl.train import CHECKPOINT, EVAL_SEED_OFFSET
+    from corerl.trainer import CHECKPOINT, EVAL_SEED_OFFSET
 
     state = torch.load(run / CHECKPOINT, map_location="cpu", weights_only=False)
     config = state["config"]

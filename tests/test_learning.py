@@ -7,7 +7,7 @@ most seeds learn (docs/results.md has every seed). Evidence about learning is a 
 import pytest
 
 from corerl.config import apply_overrides, preset
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 
 
 def _best_success_within_200k(method: str, run_dir, seed: int) -> float:

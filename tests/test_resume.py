@@ -16,7 +16,7 @@ from corerl.config import apply_overrides, preset
 from corerl.preferences import PreferenceStore, RatingStore
 from corerl.rewards.formal import FormalRewardSearch
 from corerl.rewards.residual import ResidualRewardModel
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 
 
 class Killed(BaseException):

@@ -297,7 +297,7 @@ def test_llm_prompts_state_the_clip_that_is_used(style):
 
 def test_a_program_returning_3_trains_with_a_clipped_formal_reward_instead_of_ending_the_run(tmp_path):
     from corerl.config import apply_overrides, preset
-    from corerl.train import Trainer
+    from corerl.trainer import Trainer
     from tests.fake_openai import FakeOpenAI
 
     server = FakeOpenAI(lambda body: const(3.0).replace("{}", "{'a': 3.0}"))

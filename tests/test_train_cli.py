@@ -11,7 +11,7 @@ import torch
 
 from corerl.cli import main
 from corerl.config import apply_overrides, preset
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 from tests.test_cli_help import help_defaults
 
 

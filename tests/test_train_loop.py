@@ -5,7 +5,7 @@ import numpy as np
 import torch
 
 from corerl.config import apply_overrides, preset
-from corerl.train import Trainer
+from corerl.trainer import Trainer
 
 
 def _smoke(**kw):

@@ -47,7 +47,7 @@ def learn(task_name: str, steps: int, seed: int, eval_every: int, episodes: int,
 
     torch.set_num_threads(threads)
     model = sb3_sac(gym_env(task_name, seed), seed, steps)
-    from corerl.train import EVAL_SEED_OFFSET
+    from corerl.trainer import EVAL_SEED_OFFSET
 
     eval_env = gym_env(task_name, seed + EVAL_SEED_OFFSET)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -166,7 +166,7 @@ def _memory_child(steps: int) -> None:
     import torch
 
     from corerl.config import apply_overrides, preset
-    from corerl.train import Trainer
+    from corerl.trainer import Trainer
 
     config = apply_overrides(
         preset("metaworld"),
@@ -230,7 +230,7 @@ def _corerl_steps_per_s(
     import tempfile
 
     from corerl.config import apply_overrides, preset
-    from corerl.train import Trainer
+    from corerl.trainer import Trainer
 
     overrides = {
         "task": task,
@@ -324,7 +324,7 @@ def bench_learning(
     from pathlib import Path
 
     from corerl.errors import ConfigError
-    from corerl.train import steps_to_reach
+    from corerl.trainer import steps_to_reach
 
     try:
         import stable_baselines3  # noqa: F401

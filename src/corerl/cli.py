@@ -15,6 +15,8 @@ import tempfile
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from corerl.cli_parser import (
     DEFAULT_PRESET,
     STEPS_PER_S,
@@ -34,7 +36,7 @@ from corerl.config import (
     preset,
 )
 from corerl.errors import CheckpointError, ConfigError, CorerlError
-from corerl.run_checks import check_device, check_run
+from corerl.run_checks import check_run
 
 
 def _cmd_frm(args: argparse.Namespace) -> None:
@@ -315,7 +317,7 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
                 f"--resume continues {args.resume} exactly as its config.json says and takes no other flags "
                 f"(got {' '.join(extra)}); for other settings start a new run with --out"
             )
-        from corerl.train import CHECKPOINT, Trainer, load_run_config
+        from corerl.trainer import CHECKPOINT, Trainer, load_run_config
 
         config = check_run(load_run_config(args.resume))
         if not (args.resume / CHECKPOINT).exists():
@@ -337,7 +339,7 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
                 f"{_duration(config.steps / STEPS_PER_S)} at ~{STEPS_PER_S} steps/s; see corerl train --help",
                 file=sys.stderr,
             )
-        from corerl.train import CHECKPOINT, Trainer
+        from corerl.trainer import CHECKPOINT, Trainer
 
         if (out / CHECKPOINT).exists():
             raise CheckpointError(f"--out {out} already holds a run; continue it with --resume {out} or another --out")
@@ -362,24 +364,43 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
-    from corerl.train import Trainer, load_run_config
+    from corerl.policy import load_policy, run_episodes
+    from corerl.tasks import make_task
+    from corerl.trainer import EVAL_SEED_OFFSET
     from corerl.video import write_mp4
 
-    config = dataclasses.replace(load_run_config(args.run_dir), tensorboard=False, progress_bar=False)
-    check_device(config.device)
-    trainer = Trainer(config, args.run_dir, resume=True)
-    success, ret = trainer.evaluate(args.episodes, video_size=config.video_size)
-    video = write_mp4(args.run_dir / "videos" / f"eval_step{trainer.step}.mp4", trainer.last_video)
+    policy = load_policy(args.run_dir)
+    config = policy.config
+    out = args.out or args.run_dir / "eval" / datetime.now().strftime("%Y%m%d-%H%M%S")
+    _check_out(out)
+    if (out / "eval.json").exists():
+        raise ConfigError(f"--out {out} already holds an evaluation; give another --out")
+    seed = config["seed"] + EVAL_SEED_OFFSET if args.seed is None else args.seed
+    task = make_task(policy.task, seed, config.get("scene", {}).get("start", "near"))
+    measured = run_episodes(
+        lambda obs: policy.predict(obs, deterministic=True)[0], task, args.episodes, config["video_size"]
+    )
+    video = write_mp4(out / "video.mp4", measured.frames)
     result = {
         "run": str(args.run_dir),
-        "step": trainer.step,
+        "step": policy.step,
         "episodes": args.episodes,
-        "success_rate": success,
-        "mean_return": ret,
+        "environment_seed": seed,
+        "success_rate": float(np.mean(measured.successes)),
+        "mean_return": float(np.mean(measured.returns)),
         "video": str(video),
     }
-    (args.run_dir / f"eval_step{trainer.step}.json").write_text(json.dumps(result, indent=2))
+    (out / "eval.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
+
+
+def _cmd_export(args: argparse.Namespace) -> None:
+    from corerl.policy import export_policy
+
+    out = args.out or args.run_dir / "export"
+    _check_out(out)
+    model, meta = export_policy(args.run_dir, out, args.format)
+    print(f"{args.format} policy: {model}\nits layout:   {meta}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -394,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             "methods": lambda: _cmd_methods(),
             "train": lambda: _cmd_train(args, argv),
             "eval": lambda: _cmd_eval(args),
+            "export": lambda: _cmd_export(args),
             "teacher-stats": lambda: _cmd_teacher_stats(args),
             "frm": lambda: _cmd_frm(args),
             "rrm": lambda: _cmd_rrm(args),

@@ -337,9 +337,26 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
     sub.add_parser("tasks", help="list the tasks")
     sub.add_parser("methods", help="list the methods")
     _add_train(sub, preset_name)
-    evaluate = sub.add_parser("eval", help="evaluate a run's final policy and write a video")
+    evaluate = sub.add_parser(
+        "eval", help="evaluate a run's policy into a folder of its own (never rewrites the run's files), with a video"
+    )
     evaluate.add_argument("run_dir", type=Path)
     evaluate.add_argument("--episodes", type=_int_at_least(1), default=10, help="evaluation episodes (default: 10)")
+    evaluate.add_argument(
+        "--out", type=Path, default=None, metavar="DIR", help="result folder (default: RUN_DIR/eval/<time>)"
+    )
+    evaluate.add_argument(
+        "--seed",
+        type=_int_at_least(0),
+        default=None,
+        help="environment seed (default: the run's evaluation seed, seed + 1000003)",
+    )
+    export = sub.add_parser("export", help="write a run's policy as a standalone TorchScript or ONNX actor + JSON")
+    export.add_argument("run_dir", type=Path)
+    export.add_argument(
+        "--format", choices=["torchscript", "onnx"], default="torchscript", help="(default: torchscript)"
+    )
+    export.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder (default: RUN_DIR/export)")
     stats = sub.add_parser(
         "teacher-stats",
         help="label quality of a teacher against true progress (paper Fig. 5)",

@@ -252,7 +252,7 @@ class RunInfo:
 
 
 class RunHooks(Protocol):
-    """What the trainer provides behind a context (implemented in :mod:`corerl.train`)."""
+    """What the trainer provides behind a context (implemented in :mod:`corerl.trainer`)."""
 
     step: int
     episode: int

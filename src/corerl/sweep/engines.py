@@ -33,7 +33,7 @@ def run_trial(run_dir: str, config_json: str) -> dict:
     ``failed.json`` and returned, never raised. An exclusive lock on the folder keeps a second process out.
     """
     from corerl.config import from_dict
-    from corerl.train import CHECKPOINT, Trainer
+    from corerl.trainer import CHECKPOINT, Trainer
 
     folder = Path(run_dir)
     folder.mkdir(parents=True, exist_ok=True)

@@ -384,23 +384,15 @@ class Trainer:
 
         With ``video_size`` the frames of the first episode (robot visible) are kept in ``self.last_video``.
         """
-        successes, returns, frames, progress = [], [], [], []
-        for episode in range(episodes):
-            obs, done, solved, total = self.eval_task.reset(), False, False, 0.0
-            while not done:
-                action = self.sac.act(torch.as_tensor(obs, device=self.device), deterministic=True)
-                result = self.eval_task.step(action.cpu().numpy())
-                if video_size is not None and episode == 0:
-                    frames.append(self.eval_task.render(video_size, hide_robot=False))
-                obs, done = result.observation, result.terminated or result.truncated
-                solved |= result.success
-                total += result.rewards["env_dense"]
-            successes.append(solved)
-            returns.append(total)
-            progress.append(result.progress)
-        self.last_video = frames
-        self.last_eval_progress = float(np.mean(progress))
-        return float(np.mean(successes)), float(np.mean(returns))
+        from corerl.policy import run_episodes
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return self.sac.act(torch.as_tensor(obs, device=self.device), deterministic=True).cpu().numpy()
+
+        measured = run_episodes(act, self.eval_task, episodes, video_size)
+        self.last_video = measured.frames
+        self.last_eval_progress = float(np.mean(measured.progress))
+        return float(np.mean(measured.successes)), float(np.mean(measured.returns))
 
     # -- end of run ------------------------------------------------------------------------------------------------
     def finish(self) -> dict:
