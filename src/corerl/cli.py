@@ -394,6 +394,27 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=2))
 
 
+def _cmd_reward_quality(args: argparse.Namespace) -> None:
+    from corerl.analysis.learned import run_folders
+    from corerl.analysis.reward_quality import plot_reward_quality, reward_quality
+
+    rows = reward_quality(run_folders(args.run_dirs), episodes=args.episodes)
+    print(
+        f"Spearman rho of each learned reward with true progress along {rows[0]['trajectories']} held-out successful "
+        "expert trajectories per task (paper Fig. 6), mean ± std over the runs' seeds"
+    )
+    print("\n| task | method | component | rho | n | seeds |\n|---|---|---|---|---|---|")
+    for r in rows:
+        seeds = ",".join(map(str, r["seeds"]))
+        print(
+            f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | "
+            f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} | {seeds} |"
+        )
+    print("\npaper (Fig. 6, real VLM, sweep-into): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
+    out = args.out or Path(args.run_dirs[0])
+    print(f"plot: {plot_reward_quality(rows, out / 'reward_quality.png')}")
+
+
 def _cmd_export(args: argparse.Namespace) -> None:
     from corerl.policy import export_policy
 
@@ -416,6 +437,7 @@ def main(argv: list[str] | None = None) -> int:
             "train": lambda: _cmd_train(args, argv),
             "eval": lambda: _cmd_eval(args),
             "export": lambda: _cmd_export(args),
+            "reward-quality": lambda: _cmd_reward_quality(args),
             "teacher-stats": lambda: _cmd_teacher_stats(args),
             "frm": lambda: _cmd_frm(args),
             "rrm": lambda: _cmd_rrm(args),

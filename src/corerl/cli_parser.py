@@ -357,6 +357,20 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         "--format", choices=["torchscript", "onnx"], default="torchscript", help="(default: torchscript)"
     )
     export.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder (default: RUN_DIR/export)")
+    quality = sub.add_parser(
+        "reward-quality",
+        help="each run's learned reward along held-out expert trajectories: rho with progress and a plot (Fig. 6)",
+    )
+    quality.add_argument(
+        "run_dirs",
+        type=Path,
+        nargs="+",
+        help="run folders (at their last checkpoint), a sweep folder, or folders holding runs",
+    )
+    quality.add_argument(
+        "--episodes", type=_int_at_least(1), default=10, help="held-out expert episodes per task (default: 10)"
+    )
+    quality.add_argument("--out", type=Path, default=None, help="folder of reward_quality.png (default: the first)")
     stats = sub.add_parser(
         "teacher-stats",
         help="label quality of a teacher against true progress (paper Fig. 5)",

@@ -34,3 +34,94 @@ def reward_progress_spearman(reward: Callable[[np.ndarray], np.ndarray], buffer:
         if np.ptp(p) > 0 and np.ptp(r) > 0:
             rhos.append(spearmanr(r, p).statistic)
     return float(np.mean(rhos)) if rhos else float("nan")
+
+
+HELD_OUT_SEED = 10_000_019
+"""Seed of the expert trajectories that ``corerl reward-quality`` measures on (no run trains or evaluates on it)."""
+
+
+def normalised_curve(reward: np.ndarray, progress: np.ndarray, bins: int) -> np.ndarray:
+    """Mean min-max-normalised reward per progress bin of one trajectory (NaN where a bin is empty)."""
+    span = np.ptp(reward)
+    r = (reward - reward.min()) / span if span > 0 else np.zeros_like(reward)
+    which = np.minimum((np.clip(progress, 0, 1) * bins).astype(int), bins - 1)
+    out = np.full(bins, np.nan)
+    for b in np.unique(which):
+        out[b] = r[which == b].mean()
+    return out
+
+
+def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED, bins: int = 20) -> list[dict]:
+    """Fig. 6 for run folders: each run's learned reward (:func:`~corerl.analysis.learned.load_learned_reward`)
+    along held-out successful expert trajectories of its task; Spearman rho with progress per component.
+
+    Returns one row per (task, method, component) with ``rho_mean``, ``rho_std`` (over the runs' seeds), ``n``,
+    ``rhos``, ``seeds`` and ``curve`` (normalised reward per progress bin, mean over trajectories, per run).
+    """
+    from corerl.analysis.learned import load_learned_reward, run_config
+    from corerl.rollouts import collect
+
+    tests: dict[tuple[str, int], ReplayBuffer] = {}
+    rows: dict[tuple[str, str, str], dict] = {}
+    for run_dir in run_dirs:
+        config = run_config(run_dir)
+        key = (config.task, config.frame_size)
+        if key not in tests:
+            tests[key] = collect(config.task, episodes, seed, frame_size=config.frame_size, expert_share=(1.0, 1.0))
+        test = tests[key]
+        learned = load_learned_reward(run_dir, test)
+        parts = dict(learned.components)
+        if len(parts) > 1:
+            parts["total"] = learned.total
+        for component, fn in parts.items():
+            row = rows.setdefault(
+                (learned.task, learned.paper_row, component),
+                {"task": learned.task, "method": learned.paper_row, "component": component, "rhos": [], "seeds": []},
+            )
+            row["rhos"].append(reward_progress_spearman(fn, test))
+            row["seeds"].append(learned.seed)
+            row["trajectories"] = len(expert_trajectories(test))
+            curves = [
+                normalised_curve(np.asarray(fn(i), float), test.progress[i], bins) for i in expert_trajectories(test)
+            ]
+            row.setdefault("curves", []).append(np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan))
+    out = []
+    for row in rows.values():
+        rhos = np.array(row["rhos"], dtype=np.float64)
+        out.append(row | {"rho_mean": float(np.nanmean(rhos)), "rho_std": float(np.nanstd(rhos)), "n": len(rhos)})
+    return out
+
+
+def plot_reward_quality(rows: list[dict], path) -> object:
+    """Normalised reward against normalised progress per task (one line per method and component, a band over
+    seeds), as the paper's Fig. 6."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 4.2), squeeze=False)
+    for axis, task in zip(axes[0], tasks, strict=True):
+        for row in (r for r in rows if r["task"] == task):
+            curves = np.array(row["curves"])
+            x = (np.arange(curves.shape[1]) + 0.5) / curves.shape[1]
+            mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0)
+            label = f"{row['method']} {row['component']} (rho {row['rho_mean']:.2f}, n={row['n']})"
+            line = axis.plot(x, mean, label=label)[0]
+            if len(curves) > 1:
+                axis.fill_between(x, mean - std, mean + std, alpha=0.2, color=line.get_color())
+        axis.plot([0, 1], [0, 1], ls=":", color="grey", lw=1, label="ideal (monotone in progress)")
+        axis.set_title(f"{task}: reward along expert trajectories")
+        axis.set_xlabel("true progress (normalised)")
+        axis.set_ylabel("reward (normalised per trajectory)")
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=7)
+    fig.tight_layout()
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
