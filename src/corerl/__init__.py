@@ -62,7 +62,7 @@ def __getattr__(name: str) -> Any:
 
 def _register_gymnasium() -> None:
     try:
-        from corerl.envs import register_envs
+        from corerl.tasks.gym_env import register_envs
     except ImportError:  # gymnasium comes with metaworld; without it there is nothing to register
         return
     register_envs()
