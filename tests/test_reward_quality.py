@@ -70,3 +70,34 @@ def test_a_fixed_reward_is_refused_in_one_line(tmp_path):
     (tmp_path / "r" / "config.json").write_text(to_json(config))
     with pytest.raises(ConfigError, match="not a learned one"):
         load_learned_reward(tmp_path / "r", None)
+
+
+def test_the_object_grid_moves_only_the_object_across_its_reset_range():
+    from corerl.analysis.heatmap import object_grid
+
+    buffer, xs, ys, valid, goal = object_grid("metaworld/sweep-into", 16, resolution=4)
+    assert buffer.size == 16 and buffer.frames[:16].float().std() > 0
+    # MetaWorld's own reset refuses a cube within 15 cm of the hole: the middle of the far row
+    assert valid[:3].all() and not valid[3, 1:3].all()
+    obs = buffer.obs[:16].numpy().reshape(4, 4, -1)
+    np.testing.assert_allclose(obs[0, :, 4], xs, atol=2e-3)  # the cube where it was put, in the observed frame
+    np.testing.assert_allclose(obs[:3, 0, 5], ys[:3], atol=2e-3)
+    kept = obs[valid]
+    assert np.ptp(kept[:, 0:3], axis=0).max() < 1e-6  # the hand never moves
+    assert np.ptp(kept[:, 36:39], axis=0).max() < 1e-6 and goal is not None  # nor the goal
+    assert xs[-1] - xs[0] == pytest.approx(0.2, abs=1e-6)  # sweep-into's cube x range, -0.1 to 0.1
+
+
+def test_heatmap_writes_a_png_per_method_for_sweep_into(tmp_path, capsys):
+    config = apply_overrides(
+        preset("smoke"),
+        {"task": "metaworld/sweep-into", "method": "rrm", "steps": 600, "teacher": {"teacher": "scripted"}},
+    )
+    Trainer(config, tmp_path / "rrm").run()
+    assert main(["heatmap", str(tmp_path / "rrm"), "--resolution", "5", "--out", str(tmp_path / "maps")]) == 0
+    assert "metaworld/sweep-into RRM (n=1, seeds 0)" in capsys.readouterr().out
+    assert (tmp_path / "maps" / "heatmap_sweep-into_rrm.png").stat().st_size > 5_000
+    from corerl.analysis.heatmap import heatmaps
+
+    (entry,) = heatmaps([tmp_path / "rrm"], resolution=5)
+    assert entry["mean"].shape == (5, 5) and np.nanstd(entry["mean"]) > 0  # it varies with the cube's position

@@ -415,6 +415,20 @@ def _cmd_reward_quality(args: argparse.Namespace) -> None:
     print(f"plot: {plot_reward_quality(rows, out / 'reward_quality.png')}")
 
 
+def _cmd_heatmap(args: argparse.Namespace) -> None:
+    from corerl.analysis.heatmap import heatmaps, plot_heatmaps
+    from corerl.analysis.learned import run_folders
+
+    maps = heatmaps(run_folders(args.run_dirs), args.task, args.resolution)
+    out = args.out or Path(args.run_dirs[0])
+    for m, path in zip(maps, plot_heatmaps(maps, out), strict=True):
+        finite = m["mean"][np.isfinite(m["mean"])]
+        print(
+            f"{m['task']} {m['method']} (n={m['n']}, seeds {','.join(map(str, m['seeds']))}): reward "
+            f"{finite.min():.4g} to {finite.max():.4g} over {finite.size} placements -> {path}"
+        )
+
+
 def _cmd_export(args: argparse.Namespace) -> None:
     from corerl.policy import export_policy
 
@@ -437,6 +451,7 @@ def main(argv: list[str] | None = None) -> int:
             "train": lambda: _cmd_train(args, argv),
             "eval": lambda: _cmd_eval(args),
             "export": lambda: _cmd_export(args),
+            "heatmap": lambda: _cmd_heatmap(args),
             "reward-quality": lambda: _cmd_reward_quality(args),
             "teacher-stats": lambda: _cmd_teacher_stats(args),
             "frm": lambda: _cmd_frm(args),

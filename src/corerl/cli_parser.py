@@ -371,6 +371,13 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         "--episodes", type=_int_at_least(1), default=10, help="held-out expert episodes per task (default: 10)"
     )
     quality.add_argument("--out", type=Path, default=None, help="folder of reward_quality.png (default: the first)")
+    heat = sub.add_parser(
+        "heatmap", help="each learned reward over a grid of the task object's positions, one PNG per method (Fig. 7)"
+    )
+    heat.add_argument("run_dirs", type=Path, nargs="+", help="run folders, a sweep folder, or folders holding runs")
+    heat.add_argument("--task", default=None, help="only the runs of this task (default: every task among them)")
+    heat.add_argument("--resolution", type=_int_at_least(2), default=15, help="grid points per axis (default: 15)")
+    heat.add_argument("--out", type=Path, default=None, help="folder of the PNGs (default: the first given)")
     stats = sub.add_parser(
         "teacher-stats",
         help="label quality of a teacher against true progress (paper Fig. 5)",

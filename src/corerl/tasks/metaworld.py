@@ -224,6 +224,10 @@ def spec(name: str) -> TaskSpec:
     )
 
 
+class _PlacementRefused(Exception):
+    """A MetaWorld reset rejected the object placement it was given."""
+
+
 class MetaWorldTask:
     """One MetaWorld v3 environment with randomised object and goal positions per episode.
 
@@ -429,6 +433,41 @@ class MetaWorldTask:
         mujoco.mj_setState(self.env.model, self.env.data, state["physics"], mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(self.env.model, self.env.data)
         self._needs_reset = True
+
+    # -- object placement (heat maps) ----------------------------------------------------------------------------
+    def object_range(self, widen: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+        """x-y range of the first object's reset position (MetaWorld's random reset space); an axis of zero width
+        (drawer-open's y) is widened to +-``widen`` m around its value."""
+        space = self.env._random_reset_space
+        low, high = space.low[:2].astype(np.float64), space.high[:2].astype(np.float64)
+        flat = high - low < 1e-6
+        low[flat] -= widen
+        high[flat] += widen
+        return low, high
+
+    def reset_with_object_at(self, xy: tuple[float, float]) -> np.ndarray | None:
+        """Reset with the first object at ``xy`` and the rest of the episode placement at the middle of its reset
+        range; the observation, or None where the task's own reset refuses the placement (e.g. the peg on its box).
+        """
+        space = self.env._random_reset_space
+        placement = (space.low + space.high) / 2
+        placement[:2] = xy
+        calls = [0]
+
+        def fixed_placement():
+            calls[0] += 1
+            if calls[0] > 3:  # the reset draws again and again: it rejects this placement
+                raise _PlacementRefused
+            return placement.copy()
+
+        self.env._get_state_rand_vec = fixed_placement
+        try:
+            return self.reset()
+        except _PlacementRefused:
+            self._needs_reset = True
+            return None
+        finally:
+            del self.env._get_state_rand_vec
 
     # -- scripted expert -----------------------------------------------------------------------------------------
     def expert_action(self, obs: np.ndarray) -> np.ndarray:
