@@ -127,3 +127,55 @@ def test_paper_start_state_puts_the_gripper_near_the_untouched_object(name):
 def test_unknown_start_state_is_refused():
     with pytest.raises(ValueError, match="start state"):
         make_task("metaworld/drawer-open", 0, start="far")
+
+
+@pytest.mark.parametrize("name", ["metaworld/sweep-into", "metaworld/hammer"])
+def test_the_visual_disturbance_moves_in_every_frame_and_changes_no_state(name):
+    from corerl.tasks import make_task
+
+    clear, noisy = make_task(name, 4), make_task(name, 4, disturbance=True)
+    assert np.array_equal(clear.reset(), noisy.reset())
+    rng = np.random.default_rng(0)
+    centroids, saved = [], None
+    for t in range(120):
+        action = rng.uniform(-1, 1, 4).astype(np.float32)
+        a, b = clear.step(action), noisy.step(action)
+        assert np.array_equal(a.observation, b.observation) and a.rewards == b.rewards and a.success == b.success
+        if t % 20 == 0:
+            shown, plain = noisy.render(64), clear.render(64)
+            changed = np.abs(shown.astype(int) - plain.astype(int)).sum(-1) > 30
+            assert changed.sum() > 10, t  # the cube is in view
+            reddish = shown[changed].astype(int)
+            assert (reddish[:, 0] > reddish[:, 1] + 40).mean() > 0.8  # and it is red
+            centroids.append(np.argwhere(changed).mean(0))
+            saved = saved or (noisy.sim_state(), noisy.episode_state(), shown)
+    assert np.ptp(np.array(centroids), axis=0).max() > 3  # it moves (pixels of a 64-px frame)
+    np.testing.assert_array_equal(noisy.render_state(saved[0], saved[1], 64), saved[2])  # re-rendered as shown
+
+
+def test_the_disturbance_is_a_metaworld_scene_option():
+    from corerl.config import apply_overrides, preset
+    from corerl.errors import ConfigError
+    from corerl.run_checks import check_run
+
+    config = apply_overrides(preset("smoke"), {"task": "deformable/fold-cloth", "scene": {"disturbance": True}})
+    with pytest.raises(ConfigError, match="--scene.disturbance"):
+        check_run(config)
+
+
+def test_a_restored_disturbance_continues_its_paths_exactly():
+    from corerl.tasks import make_task
+
+    first, second = (
+        make_task("metaworld/soccer", 2, disturbance=True),
+        make_task("metaworld/soccer", 2, disturbance=True),
+    )
+    first.reset()
+    for _ in range(500):
+        first.step(np.zeros(4, np.float32))
+    second.load_state_dict(first.state_dict())
+    first.reset(), second.reset()
+    for _ in range(30):
+        first.step(np.zeros(4, np.float32)), second.step(np.zeros(4, np.float32))
+    np.testing.assert_array_equal(first.sim_state(), second.sim_state())
+    np.testing.assert_array_equal(first.render(32), second.render(32))

@@ -31,6 +31,8 @@ def check_run(config: TrainConfig, given: Iterable[str] = ()) -> TrainConfig:
         get_method(config.method)
     except ConfigError as err:
         raise ConfigError(f"--method: {err}") from None
+    if config.scene.disturbance and not config.task.startswith("metaworld/"):
+        raise ConfigError(f"--scene.disturbance: {config.task} has no visual disturbance (MetaWorld tasks only)")
     given = set(given)
     used = set(METHOD_SECTIONS.get(config.method, ()))
     for name, spec_ in field_specs(TrainConfig).items():

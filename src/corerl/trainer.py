@@ -55,8 +55,9 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.generator = torch.Generator(device=self.device).manual_seed(config.seed)
-        self.task = make_task(config.task, config.seed, config.scene.start)
-        self.eval_task = make_task(config.task, config.seed + EVAL_SEED_OFFSET, config.scene.start)
+        scene = config.scene
+        self.task = make_task(config.task, config.seed, scene.start, scene.disturbance)
+        self.eval_task = make_task(config.task, config.seed + EVAL_SEED_OFFSET, scene.start, scene.disturbance)
         self.sac = SAC(self.spec.observation_dim, self.spec.action_dim, config.sac, self.device, self.generator)
         reward_names = tuple(dict.fromkeys((*self.spec.env_reward_names, *self.method.reward_weights)))
         needs_frames = self.method.needs_frames
@@ -138,8 +139,9 @@ class Trainer:
     def renderer(self):
         """A task instance used only to re-render saved states at full size (VLM queries, CLIP frames)."""
         if self._render_task is None:
+            scene = self.config.scene
             self._render_task = make_task(
-                self.config.task, self.config.seed + 2 * EVAL_SEED_OFFSET, self.config.scene.start
+                self.config.task, self.config.seed + 2 * EVAL_SEED_OFFSET, scene.start, scene.disturbance
             )
         return self._render_task
 

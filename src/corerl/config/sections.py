@@ -363,6 +363,9 @@ class SceneConfig:
     start: StartState = "near"
     """near (the paper's start state: the gripper starts a few cm from the task's object, see ``corerl tasks``)
     or metaworld (MetaWorld's own fixed hand position)."""
+    disturbance: bool = False
+    """The paper's visual disturbance (MetaWorld tasks): a red cube moving randomly through every rendered frame
+    (VLM queries, reward-model frames, videos); drawn only, so physics and state observations are unchanged."""
 
 
 def _baseline_rrm(**changes: Any) -> Any:

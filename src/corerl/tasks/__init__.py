@@ -45,14 +45,19 @@ def environment_source(name: str) -> str:
     return _family(name).environment_source(name)
 
 
-def make_task(name: str, seed: int, start: str = "near") -> Task:
+def make_task(name: str, seed: int, start: str = "near", disturbance: bool = False) -> Task:
     """A new environment instance of task ``name`` whose episodes are drawn from ``seed``.
 
-    ``start`` is the MetaWorld start state (``near``: the paper's, ``metaworld``: MetaWorld's own); the deformable
-    tasks have one start and ignore it.
+    ``start`` is the MetaWorld start state (``near``: the paper's, ``metaworld``: MetaWorld's own); ``disturbance``
+    adds the randomly moving red cube to every frame (:mod:`corerl.tasks.disturbance`). The deformable tasks have
+    one start and no disturbance.
     """
     family = _family(name)
-    return metaworld.MetaWorldTask(name, seed, start) if family is metaworld else family.make(name, seed)
+    if family is metaworld:
+        return metaworld.MetaWorldTask(name, seed, start, disturbance)
+    if disturbance:
+        raise ConfigError(f"--scene.disturbance: {name} has no visual disturbance (MetaWorld tasks only)")
+    return family.make(name, seed)
 
 
 def goal_images(name: str, size: int, seed: int = 0, settle_steps: int = 5, max_tries: int = 20, start: str = "near"):

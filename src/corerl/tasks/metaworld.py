@@ -9,6 +9,7 @@ from functools import cache
 import numpy as np
 
 from corerl.tasks.base import ObservationSlice, RewardInfo, StepResult, TaskSpec
+from corerl.tasks.disturbance import Disturbance, draw_cube
 from corerl.tasks.render import ROBOT_GEOM_GROUP, CameraSpec, SceneRenderer, load_sim_state, sim_state_of
 
 EPISODE_LENGTH = 500
@@ -238,7 +239,7 @@ class MetaWorldTask:
             object) or ``metaworld`` (MetaWorld's own fixed hand position).
     """
 
-    def __init__(self, name: str, seed: int, start: str = "near") -> None:
+    def __init__(self, name: str, seed: int, start: str = "near", disturbance: bool = False) -> None:
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
         if start not in START_STATES:
@@ -261,6 +262,7 @@ class MetaWorldTask:
         self._render_data = None
         self._initial_distances = np.ones(len(self._task.stages))
         self._needs_reset = True
+        self.disturbance = Disturbance(seed, self.spec.camera) if disturbance else None
 
     def _robot_bodies(self) -> np.ndarray:
         """``[nbody]`` bool: the bodies of the robot (the arm, the gripper and the mocap target)."""
@@ -331,6 +333,8 @@ class MetaWorldTask:
         info = {"obj_to_target": self._object_to_target_at_reset(obs)}
         self._initial_distances = np.array([s.distance(self.env, obs, info) for s in self._task.stages])
         self._needs_reset = False
+        if self.disturbance is not None:
+            self.disturbance.new_episode()
         return obs.astype(np.float32)
 
     def _object_to_target_at_reset(self, obs: np.ndarray) -> float:
@@ -343,6 +347,8 @@ class MetaWorldTask:
         obs, reward, _, truncated, info = self.env.step(np.asarray(action, dtype=np.float32))
         success = bool(info["success"])
         self._needs_reset = bool(truncated)
+        if self.disturbance is not None:
+            self.disturbance.advance()
         return StepResult(
             observation=obs.astype(np.float32),
             rewards={"env_dense": float(reward), "env_sparse": float(success)},
@@ -379,11 +385,17 @@ class MetaWorldTask:
             self._renderers[size] = SceneRenderer(self.env.model, size, size)
         return self._renderers[size]
 
+    def _decoration(self, position: np.ndarray | None):
+        return None if position is None else (lambda scene: draw_cube(scene, position))
+
     def render(self, size: int, hide_robot: bool = True) -> np.ndarray:
-        return self._renderer(size).render(self.env.data, self.spec.camera, hide_robot)
+        cube = None if self.disturbance is None else self.disturbance.position()
+        return self._renderer(size).render(self.env.data, self.spec.camera, hide_robot, self._decoration(cube))
 
     def sim_state(self) -> np.ndarray:
-        return sim_state_of(self.env.data)
+        """qpos, qvel and mocap state (:func:`sim_state_of`), then the disturbance cube's position if there is one."""
+        state = sim_state_of(self.env.data)
+        return state if self.disturbance is None else np.concatenate([state, self.disturbance.position()])
 
     def episode_state(self) -> np.ndarray:
         m = self.env.model
@@ -407,9 +419,12 @@ class MetaWorldTask:
         d = self._render_data
         live = self.episode_state()
         self._set_episode_state(episode_state)
+        cube = None
+        if self.disturbance is not None:
+            sim_state, cube = sim_state[:-3], sim_state[-3:]
         try:
             load_sim_state(m, d, sim_state)
-            return self._renderer(size).render(d, self.spec.camera, hide_robot)
+            return self._renderer(size).render(d, self.spec.camera, hide_robot, self._decoration(cube))
         finally:
             self._set_episode_state(live)
 
@@ -419,17 +434,22 @@ class MetaWorldTask:
         m, d = self.env.model, self.env.data
         physics = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         mujoco.mj_getState(m, d, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
-        return {
+        state = {
             "np_random": self.env.np_random.bit_generator.state,
             "physics": physics,
             "episode_state": self.episode_state(),
         }
+        if self.disturbance is not None:
+            state["disturbance"] = self.disturbance.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         import mujoco
 
         self.env.np_random.bit_generator.state = state["np_random"]
         self._set_episode_state(state["episode_state"])
+        if self.disturbance is not None:
+            self.disturbance.load_state_dict(state["disturbance"])
         mujoco.mj_setState(self.env.model, self.env.data, state["physics"], mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(self.env.model, self.env.data)
         self._needs_reset = True

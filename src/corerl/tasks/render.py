@@ -101,8 +101,11 @@ class SceneRenderer:
             self._renderer.close()
             self._renderer = None
 
-    def render(self, data, camera: CameraSpec, hide_robot: bool) -> np.ndarray:
-        """Render ``data`` from ``camera``; returns a new upright uint8 array ``[H, W, 3]``."""
+    def render(self, data, camera: CameraSpec, hide_robot: bool, decorate=None) -> np.ndarray:
+        """Render ``data`` from ``camera``; returns a new upright uint8 array ``[H, W, 3]``.
+
+        ``decorate(scene)`` may add visual-only geoms to the scene before it is drawn (the visual disturbance).
+        """
         cam = self._camera
         cam.lookat[:] = camera.lookat
         cam.distance = camera.distance
@@ -114,6 +117,8 @@ class SceneRenderer:
         flags[rnd.mjRND_SHADOW] = 0
         flags[rnd.mjRND_REFLECTION] = 0
         flags[rnd.mjRND_SKYBOX] = 0
+        if decorate is not None:
+            decorate(self._renderer.scene)
         return self._renderer.render()
 
 
