@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(VENV)/bin/corerl train --preset quick --task metaworld/drawer-open --method core
 
 test: $(STAMP)
-	$(PY) -m pytest -m "not slow" -q -n 2
+	$(PY) -m pytest -m "not slow" -q -n 2 --dist loadgroup
 
 test-all: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[dev,bench]"

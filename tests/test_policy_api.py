@@ -17,6 +17,8 @@ from corerl.cli import main
 from corerl.config import TrainConfig, apply_overrides, preset
 from corerl.errors import ConfigError
 
+pytestmark = pytest.mark.xdist_group("policy_api")  # one worker runs this module, its module fixture once
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 

@@ -18,6 +18,8 @@ from corerl.rewards.formal import FormalRewardSearch
 from corerl.rewards.residual import ResidualRewardModel
 from corerl.trainer import Trainer
 
+pytestmark = pytest.mark.xdist_group("resume")  # one worker runs this module, its module fixture once
+
 
 class Killed(BaseException):
     """The simulated SIGKILL."""

@@ -12,6 +12,8 @@ from corerl.config import apply_overrides, preset, to_json
 from corerl.errors import ConfigError
 from corerl.trainer import Trainer
 
+pytestmark = pytest.mark.xdist_group("reward_quality")  # one worker runs this module, its module fixture once
+
 
 def _digest(folder):
     return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()}

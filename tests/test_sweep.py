@@ -18,6 +18,8 @@ from corerl.config import to_json
 from corerl.errors import ConfigError
 from corerl.sweep import Grid, Resources, parse_set, plan_sweep, trials
 
+pytestmark = pytest.mark.xdist_group("sweep")  # one worker runs this module, its module fixture once
+
 TASKS = "metaworld/drawer-open,metaworld/button-press"
 GRID = ["--tasks", TASKS, "--methods", "rrm", "--seeds", "0,1", "--preset", "smoke"]
 NAMES = [
