@@ -7,6 +7,8 @@ trajectories (the paper's Fig. 6 measurement).
 
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -148,7 +150,21 @@ def run_rrm(
     }
     if temperatures is None:
         temperatures = [residual_config.importance_temperature]
+    cache = None if out is None else Path(out) / "rrm_results.jsonl"
+    setting = json.dumps(
+        [task, asdict(teacher_config), asdict(residual_config), frame_size, episodes, test_episodes, seed, len(items)],
+        sort_keys=True,
+        default=str,
+    )
+    done = _cached_rrm(cache, setting)
     for kl, tau in ((kl, tau) for kl in kl_weights for tau in temperatures):
+        if kl == 0 and (0.0, temperatures[0]) in results["rho"]:
+            # without the KL term tau changes nothing (the CE does not see it): the same training, not redone
+            results["rho"][(kl, tau)] = results["rho"][(0.0, temperatures[0])]
+            continue
+        if (float(kl), float(tau)) in done:
+            results["rho"][(kl, tau)] = done[(float(kl), float(tau))]
+            continue
         model = ResidualRewardModel(
             residual_config.members,
             frame_size,
@@ -169,7 +185,25 @@ def run_rrm(
         stats["sessions"] = model.updates
         rho = reward_progress_spearman(lambda idx, m=model: m.reward(test.frames[idx]).numpy(), test)
         results["rho"][(kl, tau)] = {"spearman": rho, **stats}
+        if cache is not None:  # a killed study continues from here (the labels are the same for a seed)
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            with cache.open("a") as f:
+                record = {"setting": setting, "alpha": float(kl), "tau": float(tau)}
+                f.write(json.dumps(record | {"result": results["rho"][(kl, tau)]}, default=float) + "\n")
     return results
+
+
+def _cached_rrm(cache: Path | None, setting: str) -> dict:
+    """Results of (alpha, tau) already measured in ``cache`` (JSON lines) with exactly this ``setting`` (task,
+    teacher and residual configs, sizes, seed, labels)."""
+    if cache is None or not cache.exists():
+        return {}
+    out = {}
+    for line in cache.read_text().splitlines():
+        record = json.loads(line)
+        if record["setting"] == setting:
+            out[(record["alpha"], record["tau"])] = record["result"]
+    return out
 
 
 def run_rrm_grid(
