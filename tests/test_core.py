@@ -33,7 +33,8 @@ def test_core_run_folder_holds_programs_labels_curves_summary(tmp_path):
     from corerl.cli import main
 
     assert main(["eval", str(run), "--episodes", "1"]) == 0
-    assert (run / "eval_step1000.json").exists()
+    (result,) = (run / "eval").glob("*/eval.json")  # in a folder of its own
+    assert json.loads(result.read_text())["step"] == 1000
 
 
 def test_residual_column_is_relabelled_within_the_clip(tmp_path):

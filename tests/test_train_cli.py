@@ -74,7 +74,8 @@ def test_train_writes_the_run_folder(tmp_path):
     given = {"video": True, "video_size": 64}
     assert recorded == {**help_defaults("smoke"), **given}  # `train --preset smoke --help` showed these values
     assert main(["eval", str(run), "--episodes", "1"]) == 0
-    assert (run / "eval_step1000.json").exists()
+    (result,) = (run / "eval").glob("*/eval.json")  # in a folder of its own
+    assert json.loads(result.read_text())["step"] == 1000
 
 
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])
