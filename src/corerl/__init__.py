@@ -46,10 +46,8 @@ def train(config: TrainConfig, run_dir: str | Path, resume: bool = False) -> dic
 
     The config is checked as ``corerl train`` checks it (:func:`corerl.run_checks.check_run`) before any work.
     """
-    from corerl.run_checks import check_run
-    from corerl.trainer import Trainer
-
-    return Trainer(check_run(config), Path(run_dir), resume=resume).run()
+    check_run = importlib.import_module("corerl.run_checks").check_run
+    return __getattr__("Trainer")(check_run(config), Path(run_dir), resume=resume).run()
 
 
 def __getattr__(name: str) -> Any:

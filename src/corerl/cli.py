@@ -368,7 +368,8 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
-    from corerl.policy import load_policy, run_episodes
+    from corerl.policy import load_policy
+    from corerl.rollouts import run_episodes
     from corerl.tasks import make_task
     from corerl.trainer import EVAL_SEED_OFFSET
     from corerl.video import write_mp4

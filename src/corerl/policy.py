@@ -8,8 +8,6 @@ or provider client, needs no API key and writes nothing.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -101,38 +99,6 @@ def load_policy(run_dir: str | Path, seed: int = 0) -> Policy:
     )
     actor.load_state_dict({k: v.clone() for k, v in saved["sac"]["actor"].items()})
     return Policy(actor, config["task"], int(saved["step"]), config, seed)
-
-
-@dataclass
-class Episodes:
-    """What :func:`run_episodes` measured: per-episode success (at any step), dense return and final progress
-    (ground truth, for logs and analyses), and the first episode's frames when a video was asked for."""
-
-    successes: list[bool]
-    returns: list[float]
-    progress: list[float]
-    frames: list[np.ndarray]
-
-
-def run_episodes(act: Callable[[np.ndarray], np.ndarray], task, episodes: int, video_size: int | None = None):
-    """Roll ``act`` (observation -> action) out for ``episodes`` episodes of ``task``; an :class:`Episodes`.
-
-    With ``video_size`` the first episode's frames (robot visible) are kept.
-    """
-    out = Episodes([], [], [], [])
-    for episode in range(episodes):
-        obs, done, solved, total = task.reset(), False, False, 0.0
-        while not done:
-            result = task.step(act(obs))
-            if video_size is not None and episode == 0:
-                out.frames.append(task.render(video_size, hide_robot=False))
-            obs, done = result.observation, result.terminated or result.truncated
-            solved |= result.success
-            total += result.rewards["env_dense"]
-        out.successes.append(bool(solved))
-        out.returns.append(float(total))
-        out.progress.append(float(result.progress))
-    return out
 
 
 class _DeterministicActor(nn.Module):

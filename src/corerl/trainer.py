@@ -386,7 +386,7 @@ class Trainer:
 
         With ``video_size`` the frames of the first episode (robot visible) are kept in ``self.last_video``.
         """
-        from corerl.policy import run_episodes
+        from corerl.rollouts import run_episodes
 
         def act(obs: np.ndarray) -> np.ndarray:
             return self.sac.act(torch.as_tensor(obs, device=self.device), deterministic=True).cpu().numpy()
