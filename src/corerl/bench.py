@@ -254,6 +254,35 @@ def _corerl_steps_per_s(
     return steps / wall, wall
 
 
+def bench_layout(task: str = "metaworld/drawer-open", steps: int = 4000, cores: int = 2) -> dict:
+    """Summed steps/s of ``cores`` concurrent single-thread runs vs one run with ``cores`` torch threads.
+
+    The two layouts a sweep on a ``cores``-core machine can choose (``corerl sweep --cpus-per-trial 1`` or
+    ``cores``): ``env-dense`` with the paper's SAC settings, the first ``random_steps`` included, back to back.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(cores, mp_context=multiprocessing.get_context("spawn")) as pool:
+        start = time.perf_counter()
+        parallel = list(
+            pool.map(_corerl_steps_per_s, [task] * cores, ["env-dense"] * cores, [steps] * cores, [1] * cores)
+        )
+        parallel_wall = time.perf_counter() - start
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        single, single_wall = pool.submit(_corerl_steps_per_s, task, "env-dense", steps, cores).result()
+    summed = cores * steps / parallel_wall
+    return {
+        "task": task,
+        "steps_per_run": steps,
+        f"{cores}_runs_x_1_thread_steps_per_s_summed": round(summed, 1),
+        "per_run_steps_per_s": [round(r[0], 1) for r in parallel],
+        f"1_run_x_{cores}_threads_steps_per_s": round(single, 1),
+        "ratio_parallel_over_single": round(summed / single, 2),
+        "single_wall_s": round(single_wall, 1),
+    }
+
+
 def bench_sac(task: str = "metaworld/sweep-into", steps: int = 3000, threads: int = 2) -> dict:
     """corerl's SAC vs Stable-Baselines3's SAC, same settings, env and thread count, back to back.
 
