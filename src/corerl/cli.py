@@ -246,11 +246,8 @@ def _cmd_tasks() -> None:
         if name.startswith("metaworld/"):
             x, y, z = start_offset(name)
             notes.append(f"start: gripper at object + ({x:g}, {y:g}, {z:g}) m")
+            notes.append("--scene.disturbance: a moving red cube in every frame")
         print(f"{'':41s}{'; '.join(notes)}")
-    print(
-        "\nEvery metaworld task also runs with the paper's visual disturbance (--scene.disturbance): a red cube moving "
-        "randomly through every rendered frame, drawn only (physics and state observations unchanged)."
-    )
 
 
 def _cmd_methods() -> None:
