@@ -173,6 +173,16 @@ def test_a_rerun_with_other_settings_is_refused(reference_sweep, capsys):
     assert "holds a run with other settings (--steps differ)" in capsys.readouterr().err
 
 
+def test_a_setting_added_since_a_trial_started_takes_its_default(tmp_path):
+    grid = Grid(("metaworld/drawer-open",), ("env-dense",), (0,), "smoke")
+    (trial,) = plan_sweep(grid, tmp_path, Resources("local"))
+    stored = json.loads(to_json(trial.config))
+    del stored["scene"]["disturbance"]  # a run folder written before the setting existed
+    (tmp_path / trial.name).mkdir()
+    (tmp_path / trial.name / "config.json").write_text(json.dumps(stored))
+    plan_sweep(grid, tmp_path, Resources("local"))  # the same sweep: accepted
+
+
 def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_path, capsys):
     assert main(["report", str(reference_sweep), "--out", str(tmp_path / "r")]) == 0
     out = capsys.readouterr().out

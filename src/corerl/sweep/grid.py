@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from corerl.config import TrainConfig, apply_overrides, field_specs, flag, preset, to_json
+from corerl.config import TrainConfig, apply_overrides, field_specs, flag, from_dict, preset, to_json
 from corerl.errors import ConfigError
 from corerl.run_checks import check_run
 
@@ -175,7 +175,8 @@ def check_existing(trial: Trial, run_dir: Path) -> None:
     path = run_dir / "config.json"
     if not path.exists():
         return
-    stored = json.loads(path.read_text())
+    # read as a run is resumed: a setting added to corerl since the run started takes its default
+    stored = json.loads(to_json(from_dict(json.loads(path.read_text()))))
     wanted = json.loads(to_json(trial.config))
     diffs = config_differences(stored, wanted)
     if diffs:
