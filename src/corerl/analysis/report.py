@@ -149,6 +149,22 @@ def _ci_text(values: np.ndarray, strata: list[np.ndarray] | None = None) -> str:
     return f"{iqm(values):.1f} [{low:.1f}, {high:.1f}]"
 
 
+def _line(row: str, tasks: list[str], cells: dict, text) -> list[str]:
+    """A table line: the row name, then ``text(group)`` per task, ``-`` where the row has no run of the task."""
+    return [row] + [text(cells[(row, task)]) if (row, task) in cells else "-" for task in tasks]
+
+
+def _score_text(g: Group) -> str:
+    s = g.scores()
+    return f"{s.mean():.1f} ± {s.std():.1f} (n={len(s)}); IQM {_ci_text(s)}"
+
+
+def _steps_text(g: Group) -> str:
+    steps = [r["summary"].get("steps_to_80pct_success") for r in g.runs]
+    reached = [s for s in steps if s is not None]
+    return f"{np.mean(reached):,.0f} ({len(reached)}/{len(steps)})" if reached else f"- (0/{len(steps)})"
+
+
 def tables(groups: list[Group]) -> str:
     """Markdown: Table 1 (mean ± std and IQM with 95 % CI per task), steps to 80 %, Table 3 and Table 4."""
     tasks, rows, cells = _cells(groups)
@@ -165,14 +181,7 @@ def tables(groups: list[Group]) -> str:
         bar,
     ]
     for row in rows:
-        line = [row]
-        for task in tasks:
-            g = cells.get((row, task))
-            if g is None:
-                line.append("-")
-                continue
-            s = g.scores()
-            line.append(f"{s.mean():.1f} ± {s.std():.1f} (n={len(s)}); IQM {_ci_text(s)}")
+        line = _line(row, tasks, cells, _score_text)
         if aggregate:
             strata = [cells[(row, t)].scores() for t in success_tasks if (row, t) in cells]
             n = sum(len(s) for s in strata)
@@ -182,15 +191,7 @@ def tables(groups: list[Group]) -> str:
     out += ["", "**Steps to 80 % success** (mean over the runs that reached it; reached / n)", ""]
     out += ["| method | " + " | ".join(short) + " |", "|---|" + "---|" * len(tasks)]
     for row in rows:
-        line = [row]
-        for task in tasks:
-            g = cells.get((row, task))
-            if g is None:
-                line.append("-")
-                continue
-            steps = [r["summary"].get("steps_to_80pct_success") for r in g.runs]
-            reached = [s for s in steps if s is not None]
-            line.append(f"{np.mean(reached):,.0f} ({len(reached)}/{len(steps)})" if reached else f"- (0/{len(steps)})")
+        line = _line(row, tasks, cells, _steps_text)
         out.append("| " + " | ".join(line) + " |")
     out += [
         "",
