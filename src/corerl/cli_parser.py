@@ -264,8 +264,11 @@ def _add_sweep(sub) -> None:
         formatter_class=_Formatter,
         usage="corerl sweep --tasks T[,T...] --methods M[,M...] --seeds S[,S...] --out DIR [--preset NAME]\n"
         "                    [--steps N] [--set FIELD=V[,V...] ...] [--engine ray|local] [--cpus-per-trial C] ...",
-        description="One ordinary run folder per trial, named by its coordinates, and a manifest (sweep.json). "
-        "Rerunning the same command skips finished trials and continues started ones from their checkpoints.",
+        description=_wrap(
+            "One ordinary run folder per trial, named by its coordinates, and a manifest (sweep.json). Rerunning the "
+            "same command skips finished trials and continues started ones from their checkpoints.",
+            "",
+        ),
     )
     grid = sweep.add_argument_group("grid")
     grid.add_argument("--tasks", required=True, help="comma-separated task names (corerl tasks)")
@@ -299,17 +302,28 @@ def _add_sweep(sub) -> None:
     )
     place.add_argument("--address", default=None, help="join this Ray cluster (e.g. ray://head:10001 or auto)")
     place.add_argument(
-        "--cpus-per-trial", type=float, default=1.0, help="CPUs each trial holds; its torch threads (default: 1)"
+        "--cpus-per-trial",
+        type=float,
+        default=1.0,
+        metavar="C",
+        help="CPUs each trial holds; its torch threads (default: 1)",
     )
-    place.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs (fractions allowed) (default: 0)")
+    place.add_argument(
+        "--gpus-per-trial", type=float, default=0.0, metavar="G", help="GPUs (fractions allowed) (default: 0)"
+    )
     place.add_argument(
         "--max-concurrent",
         type=_int_at_least(1),
         default=None,
+        metavar="N",
         help="at most this many trials at once, e.g. for a provider's rate or budget (default: as many as fit)",
     )
     place.add_argument(
-        "--torch-threads", type=_int_at_least(1), default=None, help="torch threads per trial (default: its CPUs)"
+        "--torch-threads",
+        type=_int_at_least(1),
+        default=None,
+        metavar="T",
+        help="torch threads per trial (default: its CPUs)",
     )
     place.add_argument("--retry-failed", action="store_true", help="run failed trials again (from their checkpoints)")
     place.add_argument(
