@@ -55,12 +55,16 @@ def save(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def load(path: Path, device: torch.device | str = "cpu") -> dict:
-    """Read a checkpoint of this format; :class:`CheckpointError` in one line for any other."""
+def load(path: Path, device: torch.device | str = "cpu", mmap: bool = False) -> dict:
+    """Read a checkpoint of this format; :class:`CheckpointError` in one line for any other.
+
+    ``mmap`` maps the file instead of reading it: tensors that are never touched (a replay buffer, when only the
+    actor or the reward modules are wanted) are never read from disk.
+    """
     if not path.exists():
         raise CheckpointError(f"no checkpoint to resume at {path}")
     try:
-        state = torch.load(path, map_location=device, weights_only=True)
+        state = torch.load(path, map_location=device, weights_only=True, mmap=mmap)
     except (pickle.UnpicklingError, RuntimeError, EOFError) as err:
         raise CheckpointError(
             f"{path} is not a corerl checkpoint of format {FORMAT_VERSION} (an unversioned format-1 file of an older "

@@ -78,13 +78,7 @@ def load_policy(run_dir: str | Path, seed: int = 0) -> Policy:
     if not path.exists():
         raise CheckpointError(f"{run_dir} holds no checkpoint ({CHECKPOINT})")
     config = json.loads(config_path.read_text())
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
-    except Exception as err:  # damaged file, or another format: the checkpoint module says which
-        checkpoint.load(path)
-        raise CheckpointError(f"{path} could not be read: {err}") from None
-    if saved.get("format_version") != checkpoint.FORMAT_VERSION:
-        checkpoint.load(path)  # raises the one-line format error
+    saved = checkpoint.load(path, mmap=True)
     sac = config["sac"]
     from corerl.tasks import task_spec
 

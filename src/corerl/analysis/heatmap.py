@@ -66,12 +66,13 @@ def object_grid(task_name: str, frame_size: int, resolution: int = 15, seed: int
 def heatmaps(run_dirs: list[Path], task: str | None = None, resolution: int = 15) -> list[dict]:
     """One map per (task, method): the reward SAC trained on (and each component) over the object grid, the mean
     over the method's runs. ``task`` keeps only the runs of that task."""
-    from corerl.analysis.learned import load_learned_reward, run_config
+    from corerl.analysis.learned import load_learned_reward
+    from corerl.trainer import load_run_config
 
     grids: dict[tuple[str, int], tuple] = {}
     maps: dict[tuple[str, str], dict] = defaultdict(dict)
     for run_dir in run_dirs:
-        config = run_config(run_dir)
+        config = load_run_config(run_dir)
         if task is not None and config.task != task:
             continue
         key = (config.task, config.frame_size)

@@ -9,7 +9,6 @@ candidate is trained.
 
 from __future__ import annotations
 
-import json
 import tempfile
 import zlib
 from collections.abc import Callable
@@ -19,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from corerl.config import from_dict
 from corerl.errors import CheckpointError, ConfigError
 from corerl.interface import BufferView, RunContext, RunInfo
 from corerl.rl.buffer import ReplayBuffer
@@ -145,14 +143,6 @@ def run_folders(paths: list[Path]) -> list[Path]:
     return out
 
 
-def run_config(run_dir: Path):
-    """The TrainConfig of a run folder (CheckpointError if it is none)."""
-    path = Path(run_dir) / "config.json"
-    if not path.exists():
-        raise CheckpointError(f"{run_dir} is not a run folder (no config.json)")
-    return from_dict(json.loads(path.read_text()))
-
-
 def load_learned_reward(run_dir: Path, buffer: ReplayBuffer, scratch: Path | None = None) -> LearnedReward:
     """The learned reward of the run in ``run_dir`` at its last checkpoint, evaluated over ``buffer``'s transitions.
 
@@ -163,19 +153,17 @@ def load_learned_reward(run_dir: Path, buffer: ReplayBuffer, scratch: Path | Non
     from corerl import checkpoint
     from corerl.methods import get_method
     from corerl.tasks import task_spec
-    from corerl.trainer import CHECKPOINT
+    from corerl.trainer import CHECKPOINT, load_run_config
 
     run_dir = Path(run_dir)
-    config = run_config(run_dir)
+    config = load_run_config(run_dir)
     method = get_method(config.method)
     if config.method == "clip-score":
         raise ConfigError(f"{run_dir}: the CLIP-score reward is a fixed model, not a learned one; nothing to rebuild")
     path = run_dir / CHECKPOINT
     if not path.exists():
         raise CheckpointError(f"{run_dir} holds no checkpoint ({CHECKPOINT})")
-    saved = checkpoint.decode(torch.load(path, map_location="cpu", weights_only=True, mmap=True))
-    if saved.get("format_version") != checkpoint.FORMAT_VERSION:
-        checkpoint.load(path)  # the one-line format error
+    saved = checkpoint.load(path, mmap=True)
     if buffer.frames is None and method.needs_frames:
         raise ConfigError(f"{run_dir}: {config.method} reads frames; the buffer has none")
     scratch = Path(scratch or tempfile.mkdtemp(prefix="corerl-reward-"))

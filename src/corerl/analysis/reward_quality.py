@@ -58,13 +58,14 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
     Returns one row per (task, method, component) with ``rho_mean``, ``rho_std`` (over the runs' seeds), ``n``,
     ``rhos``, ``seeds`` and ``curve`` (normalised reward per progress bin, mean over trajectories, per run).
     """
-    from corerl.analysis.learned import load_learned_reward, run_config
+    from corerl.analysis.learned import load_learned_reward
     from corerl.rollouts import collect
+    from corerl.trainer import load_run_config
 
     tests: dict[tuple[str, int], ReplayBuffer] = {}
     rows: dict[tuple[str, str, str], dict] = {}
     for run_dir in run_dirs:
-        config = run_config(run_dir)
+        config = load_run_config(run_dir)
         key = (config.task, config.frame_size)
         if key not in tests:
             tests[key] = collect(config.task, episodes, seed, frame_size=config.frame_size, expert_share=(1.0, 1.0))
