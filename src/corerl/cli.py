@@ -29,13 +29,14 @@ from corerl.cli_parser import (
 from corerl.config import (
     METHOD_SECTIONS,
     FormalConfig,
+    HumanConfig,
     ResidualConfig,
     TeacherConfig,
     TrainConfig,
     apply_overrides,
     preset,
 )
-from corerl.errors import CheckpointError, ConfigError, CorerlError
+from corerl.errors import CheckpointError, ConfigError, CorerlError, RunPaused
 from corerl.run_checks import check_run
 
 
@@ -150,6 +151,13 @@ def _cmd_bench(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=2))
 
 
+def _cmd_agreement(args: argparse.Namespace) -> None:
+    from corerl.analysis.agreement import agreement, format_agreement
+
+    result = agreement(args.run_dir, args.against, source=args.source, task=args.task)
+    print(json.dumps(result, indent=2) if args.json else format_agreement(result))
+
+
 def _cmd_report(args: argparse.Namespace) -> None:
     from corerl.analysis.report import load_runs, plot, table, unfinished, write_csv
 
@@ -221,8 +229,12 @@ def _cmd_teacher_stats(args: argparse.Namespace) -> None:
 
     spec = task_spec(args.task)
     config = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
+    human = apply_overrides(HumanConfig(), dotted(args, "human."), "human.")
+    out = args.out
+    if out is None and config.teacher == "human":
+        out = Path("runs") / f"teacher-stats_{args.task.replace('/', '-')}_human_s{args.seed}"
     _, teacher, pairs, labels = label_rollout_pairs(
-        args.task, config, args.pairs, args.episodes, args.segment, args.seed, out=args.out, batch=args.batch
+        args.task, config, args.pairs, args.episodes, args.segment, args.seed, out=out, batch=args.batch, human=human
     )
     stats = label_stats(pairs, labels)
     offline = " (offline stand-in)" if teacher.offline else ""
@@ -460,8 +472,12 @@ def main(argv: list[str] | None = None) -> int:
             "frm": lambda: _cmd_frm(args),
             "rrm": lambda: _cmd_rrm(args),
             "report": lambda: _cmd_report(args),
+            "agreement": lambda: _cmd_agreement(args),
             "bench": lambda: _cmd_bench(args),
         }[args.command]()
+    except RunPaused as err:
+        sys.stderr.write(f"corerl: paused: {err}\n")
+        return 3
     except CorerlError as err:
         sys.stderr.write(f"corerl: error: {err}\n")
         return 2

@@ -14,6 +14,7 @@ from corerl.config import (
     PRESET_DOCS,
     PRESETS,
     FormalConfig,
+    HumanConfig,
     ResidualConfig,
     TeacherConfig,
     TrainConfig,
@@ -189,6 +190,10 @@ def _train_epilog(name: str) -> str:
     return "\n".join([*lines, "", _wrap(note, "")])
 
 
+def _preset_flag(group, default: str | None, help_text: str) -> None:
+    group.add_argument("--preset", default=default, choices=list(PRESETS), metavar="NAME", help=help_text)
+
+
 def _add_train(sub, preset_name: str) -> None:
     from corerl.methods import method_names
     from corerl.tasks import task_names
@@ -204,12 +209,8 @@ def _add_train(sub, preset_name: str) -> None:
         epilog=_train_epilog(preset_name),
     )
     run = train.add_argument_group("run")
-    run.add_argument(
-        "--preset",
-        default=None,
-        choices=list(PRESETS),
-        metavar="NAME",
-        help=f"named settings to start from: {', '.join(PRESETS)} (see below; default: {DEFAULT_PRESET})",
+    _preset_flag(
+        run, None, f"named settings to start from: {', '.join(PRESETS)} (see below; default: {DEFAULT_PRESET})"
     )
     run.add_argument(
         "--out",
@@ -274,12 +275,8 @@ def _add_sweep(sub) -> None:
     grid.add_argument("--tasks", required=True, help="comma-separated task names (corerl tasks)")
     grid.add_argument("--methods", required=True, help="comma-separated method names (corerl methods)")
     grid.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default: 0,1,2)")
-    grid.add_argument(
-        "--preset",
-        default=DEFAULT_PRESET,
-        choices=list(PRESETS),
-        metavar="NAME",
-        help=f"settings every trial starts from: {', '.join(PRESETS)} (default: {DEFAULT_PRESET})",
+    _preset_flag(
+        grid, DEFAULT_PRESET, f"settings every trial starts from: {', '.join(PRESETS)} (default: {DEFAULT_PRESET})"
     )
     grid.add_argument("--steps", type=_int_at_least(1), default=None, help="= --set steps=N")
     grid.add_argument(
@@ -401,6 +398,7 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
     _rollout_flags(stats, pairs=1000)
     stats.add_argument("--segment", type=_int_at_least(1), default=20, help="segment length")
     stats.add_argument("--batch", type=_int_at_least(1), default=20, help="pairs per query session")
+    _add_section(stats, HumanConfig(), "human.", (HumanConfig.__doc__ or "") + " Default --out with it: runs/.")
     frm = sub.add_parser(
         "frm",
         help="the formal-reward search alone on labelled rollouts (F_p per candidate)",
@@ -470,4 +468,23 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         "--out", type=Path, default=None, help="folder of report.md, report.csv, report.png (default: the first given)"
     )
     report.add_argument("--plot", type=Path, default=None, help="PNG path (default: OUT/report.png)")
+    agree = sub.add_parser(
+        "agreement",
+        help="Cohen's kappa and the confusion table of a folder's stored labels against another label source",
+    )
+    agree.add_argument("run_dir", type=Path, help="run or analysis folder holding preferences.sqlite")
+    agree.add_argument(
+        "--against",
+        default="simulated",
+        metavar="SOURCE",
+        help="simulated or scripted (that offline teacher labels the stored pairs), or a folder holding "
+        "preferences.sqlite (its labels matched by query id) (default: simulated)",
+    )
+    agree.add_argument(
+        "--source", default=None, help="only the stored labels of this source (needed when the store holds several)"
+    )
+    agree.add_argument(
+        "--task", default=None, help="task of the simulated teacher (default: the run's; needed without config.json)"
+    )
+    agree.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser

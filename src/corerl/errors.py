@@ -35,3 +35,7 @@ class CacheMiss(ProviderError):
 
 class RewardProgramError(CorerlError, ValueError):
     """Reward code was rejected (extraction, validation, execution or output checks) or its worker was killed."""
+
+
+class RunPaused(CorerlError):
+    """A run stopped on purpose and can be resumed (a person's labeling session timed out): exit code 3."""

@@ -505,13 +505,14 @@ class _Setup:
             task = trainer.renderer() if cfg.similarity.scorer == "checkpoint" else None
             labeler = bt.similarity_teacher(cfg.similarity, seed, task, task_name=cfg.task)
         else:
-            task = trainer.renderer() if cfg.teacher.teacher == "vlm" else None
+            task = trainer.renderer() if cfg.teacher.teacher in ("vlm", "human") else None
+            human = cfg.human
             if kind == "video":
-                labeler = make_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task)
+                labeler = make_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task, human=human)
             elif kind == "image":
-                labeler = bt.image_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task)
+                labeler = bt.image_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task, human=human)
             elif kind == "rating":
-                labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir, task_name=cfg.task)
+                labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir, cfg.task, human)
             else:
                 raise ConfigError(f"unknown labeler kind {kind!r}; valid: video, image, rating, similarity")
         return with_truth(labeler, trainer.truth)

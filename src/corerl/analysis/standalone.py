@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.config import FormalConfig, ResidualConfig, TeacherConfig
+from corerl.config import FormalConfig, HumanConfig, ResidualConfig, TeacherConfig
 from corerl.feedback.teachers import make_teacher
 from corerl.interface import BufferView
+from corerl.preferences import PreferenceStore
 from corerl.rollouts import collect
 from corerl.segments import UniformSampler
 from corerl.tasks import make_task, task_spec
@@ -32,21 +33,30 @@ def label_rollout_pairs(
     frame_size: int | None = None,
     out: Path | None = None,
     batch: int = 20,
+    human: HumanConfig | None = None,
 ):
     """Rollouts, ``pairs`` uniformly sampled segment pairs and the teacher's answer to each (None = failed).
 
-    Returns ``(buffer, teacher, pairs, labels)``; the pairs are asked ``batch`` at a time, like query sessions.
+    Returns ``(buffer, teacher, pairs, labels)``; the pairs are asked ``batch`` at a time, like query sessions
+    (``human``: the labeling page's settings for ``--teacher human``). With ``out``, the answered pairs are also
+    stored in ``out/preferences.sqlite`` (what ``corerl agreement`` compares).
     """
-    vlm = teacher_config.teacher == "vlm"
-    buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=vlm)
+    renders = teacher_config.teacher in ("vlm", "human")
+    buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=renders)
     truth = GroundTruth(buffer)
-    teacher = make_teacher(teacher_config, seed, make_task(task, seed) if vlm else None, out, task_name=task)
+    instance = make_task(task, seed) if renders else None
+    teacher = make_teacher(teacher_config, seed, instance, out, task_name=task, human=human)
     teacher = with_truth(teacher, truth)
     sampled = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(BufferView(buffer), pairs)
     sampled = [truth.pair(p) for p in sampled]  # the analyses compare answers with true progress
     labels = []
+    store = None if out is None else PreferenceStore(Path(out) / "preferences.sqlite")
     for k in range(0, len(sampled), batch):
-        labels += teacher.label(sampled[k : k + batch])
+        answers = teacher.label(sampled[k : k + batch])
+        labels += answers
+        for pair, label in zip(sampled[k : k + batch], answers, strict=True):
+            if store is not None and label is not None and pair.query_id not in store:
+                store.add(pair, label)
     return buffer, teacher, sampled, labels
 
 

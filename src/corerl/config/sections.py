@@ -59,7 +59,7 @@ Seed = Annotated[int, Range(0, 2**31 - 1)]
 Url = Annotated[str, Pattern(r"(https?://\S+)?", "empty or an http(s):// URL")]
 Device = Annotated[str, Pattern(r"cpu|cuda(:\d+)?", "cpu, cuda or cuda:N")]
 
-TeacherName = Literal["simulated", "scripted", "vlm"]
+TeacherName = Literal["simulated", "scripted", "vlm", "human"]
 ProposerName = Literal["offline", "llm"]
 ProviderName = Literal["openai", "gemini", "vllm", "sglang", "ollama", "llamacpp"]
 CacheMode = Literal["use", "replay", "off"]
@@ -71,6 +71,8 @@ ScorerName = Literal["simulated", "checkpoint"]
 CodegenFeedback = Literal["critique", "human"]
 StartState = Literal["near", "metaworld"]
 InitStepsPer = Literal["candidate", "total"]
+OnTimeout = Literal["skip", "pause"]
+Port = Annotated[int, Range(0, 65_535)]
 
 TEACHERS: tuple[str, ...] = typing.get_args(TeacherName)
 """Valid ``teacher.teacher`` values (from the field's type)."""
@@ -165,7 +167,8 @@ class TeacherConfig:
 
     teacher: TeacherName = "simulated"
     """simulated (offline VLM stand-in that reads the shown frames' visible state), scripted (B-Pref's oracle
-    teacher on the benchmark's dense reward), vlm (a real VLM)."""
+    teacher on the benchmark's dense reward), vlm (a real VLM), human (a person, on a local web page:
+    ``--human.*``, docs/human-teacher.md)."""
     frames_per_clip: Count = 3
     """Frames of each segment shown to the VLM (paper: 3)."""
     noise_scale: NonNegative = 1.0
@@ -357,6 +360,22 @@ class ClipScoreConfig:
 
 
 @dataclass
+class HumanConfig:
+    """A person as the teacher (``--teacher human``): the local labeling page each query session serves."""
+
+    host: str = "127.0.0.1"
+    """Address the page is served on (only this machine by default; another address exposes it to the network,
+    still behind the run's token)."""
+    port: Port = 0
+    """Port of the page (0: a free port, printed with the page's address)."""
+    timeout: NonNegative = 0.0
+    """Seconds a query session waits for its answers (0: as long as it takes)."""
+    on_timeout: OnTimeout = "pause"
+    """When a session times out: skip (its unanswered pairs are skipped and the run goes on) or pause (the run
+    stops with exit code 3 and its answers kept; ``corerl train --resume`` asks only the unanswered pairs)."""
+
+
+@dataclass
 class SceneConfig:
     """How a task's episodes start (MetaWorld tasks; the deformable tasks have one start)."""
 
@@ -418,6 +437,8 @@ class TrainConfig:
     """SAC settings."""
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
     """Preference labels (methods that query)."""
+    human: HumanConfig = field(default_factory=HumanConfig)
+    """The labeling page of ``--teacher human``."""
     frm: FormalConfig = field(default_factory=FormalConfig)
     """Formal Reward Module (methods with a formal reward)."""
     rrm: ResidualConfig = field(default_factory=ResidualConfig)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import ndtri
 
-from corerl.config import RatingConfig, SimilarityConfig, TeacherConfig
+from corerl.config import HumanConfig, RatingConfig, SimilarityConfig, TeacherConfig
 from corerl.errors import ConfigError
 from corerl.feedback.parse import RATING_NAMES, parse_image_preference, parse_rating
 from corerl.feedback.teachers import (
@@ -27,6 +27,7 @@ from corerl.feedback.teachers import (
     SimulatedVLM,
     Teacher,
     VLMLabeler,
+    human_teacher,
     two_stage_queries,
 )
 from corerl.feedback.templates import load_prompt
@@ -89,9 +90,17 @@ class ImageVLMTeacher(_FrameVLM):
 
 
 def image_teacher(
-    config: TeacherConfig, seed: int, task=None, run_dir: Path | None = None, task_name: str | None = None
+    config: TeacherConfig,
+    seed: int,
+    task=None,
+    run_dir: Path | None = None,
+    task_name: str | None = None,
+    human: HumanConfig | None = None,
 ) -> Teacher:
-    """RL-VLM-F's labeler: the VLM of ``config`` or, offline, the simulated VLM shown one frame per image."""
+    """RL-VLM-F's labeler: the VLM of ``config``, a person (``human``) or, offline, the simulated VLM shown one
+    frame per image."""
+    if config.teacher == "human":
+        return human_teacher(human, task, run_dir, "image")
     if config.teacher == "vlm":
         if task is None:
             raise ConfigError("the vlm teacher needs a task instance to re-render query frames")
@@ -185,8 +194,12 @@ def rating_teacher(
     task=None,
     run_dir: Path | None = None,
     task_name: str | None = None,
+    human: HumanConfig | None = None,
 ):
-    """ERL-VLM's rater: the VLM of ``config`` or, offline (``simulated``), :class:`SimulatedRater`."""
+    """ERL-VLM's rater: the VLM of ``config``, a person (``human``) or, offline (``simulated``),
+    :class:`SimulatedRater`."""
+    if config.teacher == "human":
+        return human_teacher(human, task, run_dir, "rating", classes=rating.classes)
     if config.teacher == "vlm":
         if task is None:
             raise ConfigError("the vlm teacher needs a task instance to re-render query frames")
@@ -195,7 +208,7 @@ def rating_teacher(
         return RatingVLMTeacher(client, task, rating.classes, run_dir / "queries" / "labels.jsonl")
     if config.teacher == "simulated":
         return SimulatedRater(rating, seed, task_name or task.spec.name)
-    raise ConfigError(f"erl-vlm needs teacher simulated or vlm, got {config.teacher!r}")
+    raise ConfigError(f"erl-vlm needs teacher simulated, vlm or human, got {config.teacher!r}")
 
 
 # -- similarity preferences (PrefVLM) ------------------------------------------------------------------------------

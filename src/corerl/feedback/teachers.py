@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from corerl.config import TEACHERS, TeacherConfig
+from corerl.config import TEACHERS, HumanConfig, TeacherConfig
 from corerl.errors import ConfigError, ParseError, ProviderError
 from corerl.feedback.templates import load_prompt
 from corerl.types import NO_PREFERENCE, PREFER_FIRST, PREFER_SECOND, Preference, SegmentPair, importance_weights
@@ -388,9 +388,12 @@ def make_teacher(
     run_dir: Path | None = None,
     frames_per_clip: int | None = None,
     task_name: str | None = None,
+    human: HumanConfig | None = None,
 ) -> Teacher:
-    """The teacher named by ``config.teacher`` (``vlm`` needs a task instance to re-render frames; the simulated
-    VLM needs the task's name, ``task_name`` or the instance's)."""
+    """The teacher named by ``config.teacher`` (``vlm`` and ``human`` need a task instance to re-render frames;
+    the simulated VLM needs the task's name, ``task_name`` or the instance's; ``human`` is the page's settings)."""
+    if config.teacher == "human":
+        return human_teacher(human, task, run_dir, "video", frames_per_clip or config.frames_per_clip)
     if config.teacher == "simulated":
         name = task_name or (task.spec.name if task is not None else None)
         if name is None:
@@ -411,3 +414,13 @@ def make_teacher(
             client, task, start, goal, frames_per_clip or config.frames_per_clip, run_dir / "queries" / "labels.jsonl"
         )
     raise ConfigError(f"unknown teacher {config.teacher!r}; valid teachers: {', '.join(TEACHERS)}")
+
+
+def human_teacher(config: HumanConfig | None, task, run_dir: Path | None, level: str, frames: int = 3, classes=None):
+    """A person on the labeling page (:class:`~corerl.feedback.human.HumanTeacher`) at ``level``."""
+    from corerl.feedback.human import HumanTeacher
+
+    if task is None:
+        raise ConfigError("the human teacher needs a task instance to re-render query frames")
+    start = getattr(task, "start", "near")
+    return HumanTeacher(config or HumanConfig(), task, Path(run_dir or "."), level, frames, classes, start)
