@@ -66,6 +66,24 @@ def test_reward_quality_prints_one_rho_per_method_and_component_and_writes_the_p
     assert _digest(root) == before  # nothing in the run folders was written
 
 
+def test_a_disturbance_run_is_measured_on_disturbed_frames_in_a_row_of_its_own(runs, tmp_path):
+    import json
+    import shutil
+
+    from corerl.analysis.reward_quality import reward_quality
+
+    root, _ = runs
+    noisy = tmp_path / "core-noisy"
+    shutil.copytree(root / "core", noisy)  # the same learned reward, recorded as a disturbance run
+    config = json.loads((noisy / "config.json").read_text())
+    config["scene"]["disturbance"] = True
+    (noisy / "config.json").write_text(json.dumps(config))
+    rows = {(r["method"], r["component"]): r["rho_mean"] for r in reward_quality([root / "core", noisy], episodes=2)}
+    assert set(rows) == {(m, c) for m in ("CoRe", "CoRe (disturbance)") for c in ("formal", "residual", "total")}
+    assert rows[("CoRe", "formal")] == rows[("CoRe (disturbance)", "formal")]  # the state is the same
+    assert rows[("CoRe", "residual")] != rows[("CoRe (disturbance)", "residual")]  # the frames are not
+
+
 def test_a_fixed_reward_is_refused_in_one_line(tmp_path):
     config = apply_overrides(preset("smoke"), {"method": "clip-score", "steps": 1})
     (tmp_path / "r").mkdir()

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from corerl.config import SceneConfig
 from corerl.rl.buffer import ReplayBuffer
 from corerl.tasks import make_task
 
@@ -20,6 +21,7 @@ def collect(
     sim_states: bool = False,
     expert_share: tuple[float, float] = (0.0, 1.0),
     episode_length: int | None = None,
+    scene: SceneConfig | None = None,
 ) -> ReplayBuffer:
     """Episodes in which each step takes the scripted expert's action with probability ``p`` else a random one.
 
@@ -33,8 +35,10 @@ def collect(
         sim_states: Store simulator states (for full-size re-rendering).
         expert_share: Range of the per-episode probability of an expert action.
         episode_length: Cut episodes shorter than the task's (None = the task's length).
+        scene: Start state and visual disturbance (None: the defaults, the paper's start, no disturbance).
     """
-    task = make_task(task_name, seed)
+    scene = scene or SceneConfig()
+    task = make_task(task_name, seed, scene.start, scene.disturbance)
     spec = task.spec
     length = episode_length or spec.episode_length
     rng = np.random.default_rng(seed)

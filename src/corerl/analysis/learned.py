@@ -84,7 +84,8 @@ class _ReadOnlyRun:
     def renderer(self):
         from corerl.tasks import make_task
 
-        return make_task(self.config.task, self.config.seed, self.config.scene.start)
+        scene = self.config.scene
+        return make_task(self.config.task, self.config.seed, scene.start, scene.disturbance)
 
     def train_candidate(self, *args, **kwargs):
         raise RuntimeError("a rebuilt reward trains no candidate")

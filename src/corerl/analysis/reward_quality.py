@@ -55,29 +55,35 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
     """Fig. 6 for run folders: each run's learned reward (:func:`~corerl.analysis.learned.load_learned_reward`)
     along held-out successful expert trajectories of its task; Spearman rho with progress per component.
 
-    Returns one row per (task, method, component) with ``rho_mean``, ``rho_std`` (over the runs' seeds), ``n``,
-    ``rhos``, ``seeds`` and ``curve`` (normalised reward per progress bin, mean over trajectories, per run).
+    Runs with the visual disturbance are evaluated on disturbed frames and form rows of their own (``CoRe
+    (disturbance)``). Returns one row per (task, method, component, start state) with ``rho_mean``, ``rho_std``
+    (over the runs' seeds), ``n``, ``rhos``, ``seeds`` and ``curve`` (normalised reward per progress bin, mean over
+    trajectories, per run).
     """
     from corerl.analysis.learned import load_learned_reward
     from corerl.rollouts import collect
     from corerl.trainer import load_run_config
 
-    tests: dict[tuple[str, int], ReplayBuffer] = {}
-    rows: dict[tuple[str, str, str], dict] = {}
+    tests: dict[tuple, ReplayBuffer] = {}
+    rows: dict[tuple, dict] = {}
     for run_dir in run_dirs:
         config = load_run_config(run_dir)
-        key = (config.task, config.frame_size)
-        if key not in tests:
-            tests[key] = collect(config.task, episodes, seed, frame_size=config.frame_size, expert_share=(1.0, 1.0))
+        scene = config.scene
+        key = (config.task, config.frame_size, scene.start, scene.disturbance)
+        if key not in tests:  # the trajectories are rendered as the run's frames were (its start, its disturbance)
+            tests[key] = collect(
+                config.task, episodes, seed, frame_size=config.frame_size, expert_share=(1.0, 1.0), scene=scene
+            )
         test = tests[key]
         learned = load_learned_reward(run_dir, test)
+        method = learned.paper_row + (" (disturbance)" if scene.disturbance else "")
         parts = dict(learned.components)
         if len(parts) > 1:
             parts["total"] = learned.total
         for component, fn in parts.items():
             row = rows.setdefault(
-                (learned.task, learned.paper_row, component),
-                {"task": learned.task, "method": learned.paper_row, "component": component, "rhos": [], "seeds": []},
+                (learned.task, method, component, scene.start),
+                {"task": learned.task, "method": method, "component": component, "rhos": [], "seeds": []},
             )
             row["rhos"].append(reward_progress_spearman(fn, test))
             row["seeds"].append(learned.seed)
