@@ -1,4 +1,5 @@
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -217,3 +218,56 @@ def test_bfloat16_update_keeps_float32_outputs_and_tracks_the_float32_update():
         agree = (torch.sign(step32) == torch.sign(step16)).float().mean()
         assert agree > 0.9
     assert float(out16["critic_loss"]) == pytest.approx(float(out32["critic_loss"]), rel=0.05)
+
+
+@pytest.mark.parametrize("layers, units", [(2, 64), (3, 48)])
+def test_fused_gradients_equal_autograd_on_the_same_batch_and_noise(layers, units):
+    """The hand-derived float32 step (corerl.rl.fused) against autograd through the same networks."""
+    fused = SAC(6, 2, SACConfig(hidden_layers=layers, hidden_units=units), CPU, torch.Generator().manual_seed(0))
+    fused.log_alpha.data.fill_(-1.0)  # alpha 0.37: the entropy terms weigh in the gradients
+    reference = copy.deepcopy(fused)
+    batch, _ = _batch_with_terminals(n=32)
+    noise = _update_noise(fused, batch)
+    stats = fused._fused.gradients(batch, *noise)
+
+    alpha = reference.log_alpha.exp().detach()
+    with torch.no_grad():
+        next_action, next_log_prob = reference.actor.sample(batch.next_obs, noise[0])
+        next_q = reference.critic_target(batch.next_obs, next_action).min(0).values - alpha * next_log_prob
+        target = batch.reward + reference.config.gamma * batch.not_done * next_q
+    critic_loss = (reference.critic(batch.obs, batch.action) - target).pow(2).mean(-1).sum()
+    action, log_prob = reference.actor.sample(batch.obs, noise[1])
+    actor_loss = (alpha * log_prob - reference.critic(batch.obs, action, detach=True).min(0).values).mean()
+    alpha_loss = (reference.log_alpha.exp() * (-log_prob.detach() - reference.target_entropy)).mean()
+    (critic_loss + actor_loss + alpha_loss).backward()
+
+    assert float(stats["critic_loss"]) == pytest.approx(float(critic_loss), rel=1e-5)
+    assert float(stats["actor_loss"]) == pytest.approx(float(actor_loss), rel=1e-5, abs=1e-6)
+    for name in ("actor", "critic"):
+        pairs = zip(getattr(fused, name).parameters(), getattr(reference, name).parameters(), strict=True)
+        for ours, theirs in pairs:
+            assert theirs.grad.abs().max() > 0
+            torch.testing.assert_close(ours.grad, theirs.grad, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(fused.log_alpha.grad, reference.log_alpha.grad, rtol=1e-5, atol=1e-7)
+    assert all(p.grad is None for p in fused.critic_target.parameters())
+
+
+def test_fused_and_autograd_updates_stay_together_over_many_steps():
+    runs = {"fused": _sac()}
+    runs["autograd"] = copy.deepcopy(runs["fused"])
+    runs["autograd"].config = dataclasses.replace(runs["autograd"].config, update="autograd")
+    batch = _batch(runs["fused"])
+    for _ in range(50):
+        out = {p: sac.update(batch) for p, sac in runs.items()}
+    assert float(out["fused"]["critic_loss"]) == pytest.approx(float(out["autograd"]["critic_loss"]), rel=1e-3)
+    for ours, theirs in zip(runs["fused"].actor.parameters(), runs["autograd"].actor.parameters(), strict=True):
+        torch.testing.assert_close(ours, theirs, rtol=1e-3, atol=1e-5)
+
+
+def test_float32_updates_take_the_fused_path_and_bfloat16_the_autograd_one(monkeypatch):
+    calls = []
+    monkeypatch.setattr(SAC, "reference_update", lambda self, batch: calls.append(self.config.precision) or {})
+    for precision in ("float32", "bfloat16"):
+        sac = _sac(precision=precision)
+        sac.update(_batch(sac))
+    assert calls == ["bfloat16"]

@@ -283,41 +283,6 @@ def bench_layout(task: str = "metaworld/drawer-open", steps: int = 4000, cores: 
     }
 
 
-def bench_sac(task: str = "metaworld/sweep-into", steps: int = 3000, threads: int = 2) -> dict:
-    """corerl's SAC vs Stable-Baselines3's SAC, same settings, env and thread count, back to back.
-
-    corerl runs twice: in float32 (SB3's precision) and, where the CPU has AMX bf16 tiles, with ``--sac.precision
-    bfloat16``. Each row gets its ratio to SB3.
-    """
-    import torch
-
-    from corerl.baselines_sb3 import gym_env, sb3_sac
-    from corerl.errors import ConfigError
-    from corerl.rl.sac import cpu_has_amx
-
-    try:
-        import stable_baselines3  # noqa: F401
-    except ImportError:
-        raise ConfigError("bench sac needs Stable-Baselines3: pip install -e '.[bench]'") from None
-    precisions = ("float32", "bfloat16") if cpu_has_amx() else ("float32",)
-    ours = {
-        p: _corerl_steps_per_s(task, "env-dense", steps, threads, extra={"sac": {"precision": p}})[0]
-        for p in precisions
-    }
-    torch.set_num_threads(threads)
-    model = sb3_sac(gym_env(task, 0), 0, steps)
-    start = time.perf_counter()
-    model.learn(steps)
-    sb3 = steps / (time.perf_counter() - start)
-    result = {"task": task, "steps": steps, "threads": threads, "random_steps": 1000, "sb3_steps_per_s": round(sb3, 1)}
-    for p, rate in ours.items():
-        result[f"corerl_{p}_steps_per_s"] = round(rate, 1)
-        result[f"ratio_{p}"] = round(rate / sb3, 2)
-    if not cpu_has_amx():
-        result["bfloat16"] = "skipped: this CPU has no AMX bf16 tiles"
-    return result
-
-
 def bench_overhead(task: str = "metaworld/drawer-open", steps: int = 6000, threads: int = 2) -> dict:
     """Wall time of ``core`` (offline stand-ins, the paper's schedule: a session every 4,000 steps) vs ``env-dense``
     at equal steps; the task-completion search before training is excluded (``--frm.init-steps 0``)."""

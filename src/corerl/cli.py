@@ -133,12 +133,18 @@ def _cmd_bench(args: argparse.Namespace) -> None:
 
     task = {"task": args.task} if args.task else {}
     steps = {"steps": args.steps} if args.steps else {}
+    if args.what == "sac":
+        from corerl.bench_sac import bench_sac, format_sac, json_rows
+
+        threads = (args.threads,) if args.threads else (1, 2)
+        result = bench_sac(**task, **steps, threads=threads)
+        print(json_rows(result) if args.json else format_sac(result))
+        return
     result = {
-        "sac": lambda: bench.bench_sac(threads=args.threads, **task, **steps),
-        "overhead": lambda: bench.bench_overhead(threads=args.threads, **task, **steps),
+        "overhead": lambda: bench.bench_overhead(threads=args.threads or 2, **task, **steps),
         "relabel": lambda: bench.bench_relabel(args.steps or 500_000),
         "render": lambda: bench.bench_render(**({"task_name": args.task} if args.task else {})),
-        "reward-model": lambda: bench.bench_reward_model(threads=args.threads),
+        "reward-model": lambda: bench.bench_reward_model(threads=args.threads or 2),
         "memory": lambda: bench.bench_memory(args.steps or 500_000),
         "layout": lambda: bench.bench_layout(**task, **steps),
         "learning": lambda: bench.bench_learning(

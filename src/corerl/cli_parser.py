@@ -451,8 +451,12 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         "--task", default=None, help="task (sac, render: sweep-into; overhead, layout, learning: drawer-open)"
     )
     bench.add_argument(
-        "--threads", type=_int_at_least(1), default=2, help="torch threads (sac, overhead, reward-model)"
+        "--threads",
+        type=_int_at_least(1),
+        default=None,
+        help="torch threads (overhead, reward-model: default 2; sac: only this count instead of 1 and 2)",
     )
+    bench.add_argument("--json", action="store_true", help="sac: print the rows as a JSON list")
     bench.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of both learners (learning)")
     bench.add_argument(
         "--eval-every", type=_int_at_least(1), default=10_000, help="steps between evaluations (learning)"

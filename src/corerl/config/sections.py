@@ -64,6 +64,7 @@ ProposerName = Literal["offline", "llm"]
 ProviderName = Literal["openai", "gemini", "vllm", "sglang", "ollama", "llamacpp"]
 CacheMode = Literal["use", "replay", "off"]
 Precision = Literal["float32", "bfloat16", "auto"]
+UpdatePath = Literal["fused", "autograd"]
 Architecture = Literal["cnn", "resnet18", "mlp"]
 RatingClasses = Literal[2, 3]
 RatingLoss = Literal["mae", "ce"]
@@ -110,6 +111,10 @@ class SACConfig:
     """Lower bound of the actor's log standard deviation."""
     log_std_max: float = 2.0
     """Upper bound of the actor's log standard deviation."""
+    update: UpdatePath = "fused"
+    """How the float32 gradients are computed: fused (hand-derived, no autograd graph, larger matmuls; the
+    default) or autograd (the reference path, always used with bfloat16). Same losses, same noise, equal to float
+    tolerance (docs/performance.md)."""
     precision: Precision = "float32"
     """Matmul precision of the gradient update: float32; bfloat16 (autocast: the hidden-to-hidden matmuls run in bf16,
     while each network's input and output layers, the losses, the parameters and Adam stay float32); or auto (bfloat16

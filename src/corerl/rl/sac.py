@@ -10,6 +10,7 @@ import torch
 
 from corerl.config import SACConfig
 from corerl.rl.buffer import Batch
+from corerl.rl.fused import FusedUpdate
 from corerl.rl.networks import TanhGaussianActor, TwinCritic
 
 
@@ -74,6 +75,7 @@ class SAC:
         self._target_params = list(self.critic_target.parameters())
         self.updates = 0
         self.autocast_dtype = autocast_dtype(config.precision, device)
+        self._fused = FusedUpdate(self)
 
     def _autocast(self) -> contextlib.AbstractContextManager:
         if self.autocast_dtype is None:
@@ -102,7 +104,28 @@ class SAC:
         return self.actor.sample(obs, self._noise((*obs.shape[:-1], self.act_dim)))[0]
 
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
-        """One gradient step on critics, actor and temperature. Returns detached scalar tensors (no sync)."""
+        """One gradient step on critics, actor and temperature. Returns detached scalar tensors (no sync).
+
+        In float32 with ``sac.update fused`` (the default) the gradients are hand-derived (:mod:`corerl.rl.fused`);
+        otherwise autograd computes them (:meth:`reference_update`). Both draw the same noise in the same order.
+        """
+        if self.autocast_dtype is not None or self.config.update != "fused":
+            return self.reference_update(batch)
+        noise_next, noise = self._noise(batch.action.shape), self._noise(batch.action.shape)
+        stats = self._fused.gradients(batch, noise_next, noise)
+        for optim in (self.critic_optim, self.actor_optim, self.alpha_optim):
+            optim.step()
+        self._after_step()
+        return {k: stats[k] for k in ("critic_loss", "actor_loss", "alpha", "entropy", "q")}
+
+    def _after_step(self) -> None:
+        self.updates += 1
+        if self.updates % self.config.target_update_every == 0:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._target_params, self._critic_params, self.config.tau)
+
+    def reference_update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """:meth:`update` through autograd (the reference the fused path is tested against; bfloat16 autocast)."""
         cfg = self.config
         alpha = self.log_alpha.exp().detach()
         with self._autocast():
@@ -124,10 +147,7 @@ class SAC:
         for optim in (self.critic_optim, self.actor_optim, self.alpha_optim):
             optim.step()
 
-        self.updates += 1
-        if self.updates % cfg.target_update_every == 0:
-            with torch.no_grad():
-                torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
+        self._after_step()
         return {
             "critic_loss": critic_loss.detach(),
             "actor_loss": actor_loss.detach(),
