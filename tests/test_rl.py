@@ -271,3 +271,21 @@ def test_float32_updates_take_the_fused_path_and_bfloat16_the_autograd_one(monke
         sac = _sac(precision=precision)
         sac.update(_batch(sac))
     assert calls == ["bfloat16"]
+
+
+def test_the_wall_split_counts_nested_parts_once():
+    import time
+
+    from corerl.timing import WallSplit
+
+    split = WallSplit()
+    with split("events"):
+        time.sleep(0.02)
+        with split("relabel"):
+            time.sleep(0.03)
+    parts = split.split(wall_s=0.1)
+    assert parts["relabel"] == pytest.approx(0.03, abs=0.01) and parts["events"] == pytest.approx(0.02, abs=0.01)
+    assert sum(parts.values()) == pytest.approx(0.1, abs=0.011)  # "other" is the rest of the wall time
+    restored = WallSplit()
+    restored.load_state_dict(split.state_dict())
+    assert restored.split(0.1) == parts

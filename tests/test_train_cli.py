@@ -106,7 +106,7 @@ def test_cli_resume_after_a_kill_ends_as_an_unbroken_run(tmp_path):
         ]
         summary = json.loads((run / "summary.json").read_text())
         actor = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)["sac"]["actor"]
-        return rows, {k: v for k, v in summary.items() if k not in ("wall_hours", "steps_per_s")}, actor
+        return rows, {k: v for k, v in summary.items() if k not in ("wall_hours", "steps_per_s", "wall_split_s")}, actor
 
     argv = ["train", "--preset", "smoke", "--steps", "2000"]
     assert main([*argv, "--out", str(tmp_path / "unbroken")]) == 0

@@ -29,6 +29,7 @@ from corerl.rl.sac import SAC
 from corerl.runlog import COLUMNS, ProgressBar, RunLog
 from corerl.tasks import make_task, task_spec
 from corerl.tasks.base import StepResult
+from corerl.timing import WallSplit
 from corerl.truth import CandidateTruth, GroundTruth, with_truth
 
 CHECKPOINT = "checkpoints/latest.pt"
@@ -78,6 +79,7 @@ class Trainer:
         )
         self.truth = GroundTruth(self.buffer)  # offline teachers and logs only; modules never see it
         self.step, self.episode, self.wall_s = 0, 0, 0.0
+        self.timing = WallSplit()
         self.eval_history: list[tuple[int, float, float]] = []
         self.eval_progress: list[float] = []  # mean ground-truth progress at the end of each evaluation's episodes
         self.last_eval_progress = 0.0
@@ -222,7 +224,8 @@ class Trainer:
     def relabel(self, component: str) -> None:
         """Recompute reward ``component`` over the whole buffer from its module's source."""
         source = self.sources[component]
-        self.buffer.relabel(component, lambda idx: torch.as_tensor(source(idx.cpu().numpy()), device=self.device))
+        with self.timing("relabel"):
+            self.buffer.relabel(component, lambda i: torch.as_tensor(source(i.cpu().numpy()), device=self.device))
 
     def _apply_requests(self) -> None:
         for component in dict.fromkeys(self._relabels):
@@ -271,8 +274,9 @@ class Trainer:
         self._clock = time.perf_counter()
         for module, event in self.events:
             if isinstance(event, BeforeTraining):
-                module.on_event(event)
-                self._apply_requests()
+                with self.timing("initial search"):
+                    module.on_event(event)
+                    self._apply_requests()
         self.initialized = True
         self._tick()
 
@@ -289,9 +293,11 @@ class Trainer:
             action = self.rng.uniform(-1.0, 1.0, self.spec.action_dim).astype(np.float32)
         else:
             action = self.sac.act(torch.as_tensor(episode.obs, device=self.device)).cpu().numpy()
-        result = self.task.step(action)
-        frame = self.task.render(cfg.frame_size) if self.buffer.frames is not None else None
-        sim = self.task.sim_state() if self.buffer.sim_states is not None else None
+        with self.timing("env"):
+            result = self.task.step(action)
+        with self.timing("render"):
+            frame = self.task.render(cfg.frame_size) if self.buffer.frames is not None else None
+            sim = self.task.sim_state() if self.buffer.sim_states is not None else None
         # module components start at 0 and are filled by the pending-reward flush
         rewards = {name: result.rewards.get(name, 0.0) for name in self.buffer.reward_names}
         self.buffer.add(
@@ -325,12 +331,16 @@ class Trainer:
             return
         idx = (self.buffer.pos - n + np.arange(n)) % self.buffer.capacity
         rows = torch.as_tensor(idx, device=self.device)
+        with self.timing("reward"):
+            self._fill(episode, idx, rows)
+        episode.pending = 0
+
+    def _fill(self, episode: _Episode, idx: np.ndarray, rows: torch.Tensor) -> None:
         for component, source in self.sources.items():
             col = self.buffer.reward_index(component)
             self.buffer.rewards[rows, col] = torch.as_tensor(source(idx), dtype=torch.float32, device=self.device)
             if component in episode.parts:
                 episode.parts[component] += float(self.buffer.rewards[rows, col].sum())
-        episode.pending = 0
 
     def _update(self, episode: _Episode) -> None:
         """One SAC update on a minibatch (never of pending transitions), through the batch-reward transforms."""
@@ -339,13 +349,15 @@ class Trainer:
             replaced = transform(batch, self.step)
             if replaced is not None:
                 batch = batch._replace(reward=replaced)
-        self._window.add(self.sac.update(batch))
+        with self.timing("update"):
+            self._window.add(self.sac.update(batch))
 
     def _scheduled_events(self) -> None:
         for module, event in self.events:
             if event.due(self.step):
-                metrics = module.on_event(event)
-                self._apply_requests()
+                with self.timing(f"{module.name} events"):
+                    metrics = module.on_event(event)
+                    self._apply_requests()
                 self.log.scalars(self.step, {f"{module.name}/{k}": v for k, v in metrics.items()})
 
     def _end_episode(self, episode: _Episode, bar: ProgressBar, stop: int) -> None:
@@ -365,7 +377,8 @@ class Trainer:
             row.update(module.row())
         row.update(self._window.means())  # the one host sync per episode
         if self.step // cfg.eval_every > self._window.start // cfg.eval_every or self.step >= cfg.steps:
-            success, ret = self.evaluate(cfg.eval_episodes)
+            with self.timing("evaluation"):
+                success, ret = self.evaluate(cfg.eval_episodes)
             self.eval_history.append((self.step, success, ret))
             self.eval_progress.append(self.last_eval_progress)
             row.update(eval_success=success, eval_return=round(ret, 4))
@@ -419,6 +432,7 @@ class Trainer:
                 "step": self.step,
                 "episode": self.episode,
                 "wall_s": self.wall_s,
+                "timing": self.timing.state_dict(),
                 "initialized": self.initialized,
                 "eval_history": [list(e) for e in self.eval_history],
                 "eval_progress": self.eval_progress,
@@ -440,6 +454,7 @@ class Trainer:
         if missing:
             raise CheckpointError(f"{self.run_dir / CHECKPOINT} holds no state for the modules {sorted(missing)}")
         self.step, self.episode, self.wall_s = state["step"], state["episode"], state["wall_s"]
+        self.timing.load_state_dict(state.get("timing", {}))  # checkpoints before 0.x have none
         self.initialized = state["initialized"]
         self.eval_history = [tuple(e) for e in state["eval_history"]]
         self.eval_progress = list(state["eval_progress"])
@@ -549,6 +564,7 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
         ],
         "wall_hours": round(trainer.wall_s / 3600, 4),
         "steps_per_s": round(trainer.step / max(trainer.wall_s, 1e-9), 1),
+        "wall_split_s": trainer.timing.split(trainer.wall_s),
         "video": str(video.relative_to(trainer.run_dir)) if video else None,
     }
     extra: dict = {}
