@@ -289,3 +289,32 @@ def test_the_wall_split_counts_nested_parts_once():
     restored = WallSplit()
     restored.load_state_dict(split.state_dict())
     assert restored.split(0.1) == parts
+
+
+def test_adam_step_equals_the_optimisers_own_steps():
+    from corerl.rl.fused import adam_step
+
+    torch.manual_seed(0)
+    nets = [torch.nn.Linear(5, 3), torch.nn.Linear(3, 2)]
+    copies = copy.deepcopy(nets)
+    optims = [
+        torch.optim.Adam(nets[0].parameters(), lr=3e-4, fused=True),
+        torch.optim.Adam(nets[1].parameters(), lr=1e-4, fused=True),
+    ]
+    reference = [
+        torch.optim.Adam(copies[0].parameters(), lr=3e-4, fused=True),
+        torch.optim.Adam(copies[1].parameters(), lr=1e-4, fused=True),
+    ]
+    for _ in range(4):
+        grads = [torch.randn_like(p) for net in nets for p in net.parameters()]
+        for p, q, g in zip(
+            [p for n in nets for p in n.parameters()], [q for n in copies for q in n.parameters()], grads, strict=True
+        ):
+            p.grad, q.grad = g.clone(), g.clone()
+        adam_step(optims)
+        for optim in reference:
+            optim.step()
+    for net, ref in zip(nets, copies, strict=True):
+        for p, q in zip(net.parameters(), ref.parameters(), strict=True):
+            assert torch.equal(p, q)
+    assert optims[0].state_dict()["state"][0]["step"] == 4  # the optimiser's own state moved on

@@ -181,3 +181,33 @@ def _ensemble_backward(acts, layers, d: torch.Tensor, rows: int, obs_dim: int, w
                 up = torch.bmm(d, layer.weight.transpose(1, 2), out=ws(f"critic_up{i}", shape, d))
             d = _threshold_backward_out(up, acts[i], 0, grad_input=ws(f"critic_d{i}", shape, d))
     return torch.bmm(d[:, rows:], layers[0].weight[:, obs_dim:].transpose(1, 2)).sum(0)
+
+
+def adam_step(optimizers: list[torch.optim.Optimizer]) -> None:
+    """``step()`` of fused Adam optimisers, those with equal settings in one kernel call and without the
+    optimiser's per-call bookkeeping; the same arithmetic and state (``torch.optim.Adam(fused=True)``'s kernel).
+
+    An optimiser not yet stepped (no state), or one that is not a plain fused Adam, takes its own ``step()``.
+    """
+    batches: dict[tuple, list[list[torch.Tensor]]] = {}
+    for optim in optimizers:
+        group = optim.param_groups[0] if len(optim.param_groups) == 1 else None
+        params = [] if group is None else [p for p in group["params"] if p.grad is not None]
+        plain = group is not None and group.get("fused") and not group["amsgrad"] and not group["maximize"]
+        plain = plain and not group.get("decoupled_weight_decay")
+        states = [optim.state.get(p) for p in params]
+        if not plain or not params or not all(s and "exp_avg" in s for s in states):
+            optim.step()
+            continue
+        key = (float(group["lr"]), *group["betas"], group["weight_decay"], group["eps"])
+        lists = batches.setdefault(key, [[], [], [], [], []])
+        for p, state in zip(params, states, strict=True):
+            values = (p, p.grad, state["exp_avg"], state["exp_avg_sq"], state["step"])
+            for out, value in zip(lists, values, strict=True):
+                out.append(value)
+    for (lr, beta1, beta2, weight_decay, eps), (params, grads, avgs, sqs, steps) in batches.items():
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(
+            params, grads, avgs, sqs, [], steps, amsgrad=False, lr=lr, beta1=beta1, beta2=beta2,
+            weight_decay=weight_decay, eps=eps, maximize=False, grad_scale=None, found_inf=None,
+        )  # fmt: skip

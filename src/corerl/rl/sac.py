@@ -10,7 +10,7 @@ import torch
 
 from corerl.config import SACConfig
 from corerl.rl.buffer import Batch
-from corerl.rl.fused import FusedUpdate
+from corerl.rl.fused import FusedUpdate, adam_step
 from corerl.rl.networks import TanhGaussianActor, TwinCritic
 
 
@@ -113,8 +113,7 @@ class SAC:
             return self.reference_update(batch)
         noise_next, noise = self._noise(batch.action.shape), self._noise(batch.action.shape)
         stats = self._fused.gradients(batch, noise_next, noise)
-        for optim in (self.critic_optim, self.actor_optim, self.alpha_optim):
-            optim.step()
+        adam_step([self.critic_optim, self.actor_optim, self.alpha_optim])
         self._after_step()
         return {k: stats[k] for k in ("critic_loss", "actor_loss", "alpha", "entropy", "q")}
 
