@@ -172,6 +172,32 @@ def test_a_session_that_times_out_pauses_the_run(tmp_path):
     assert "corerl: paused: the labeling session timed out after 1 s with 4 of 4 unanswered" in proc.stdout.read()
 
 
+def _answer_any(url: str) -> list[dict]:
+    """Answer every question of a session whatever its kind (image pairs: left; ratings: the best class)."""
+    base, token = url.split("/?token=")
+    given = []
+    while (state := _get(f"{base}/api/state?token={token}")[1])["item"] is not None:
+        item = state["item"]
+        if item["kind"] == "rating":
+            body = {"id": item["id"], "choice": "rating", "rating": len(state["info"]["ratings"]) - 1}
+        else:
+            assert item["kind"] == "image" and not item["frames"]  # single frames, no sliders
+            body = {"id": item["id"], "choice": "left"}
+        assert _post(f"{base}/api/answer?token={token}", body)[0] == 200
+        given.append(body)
+    return given
+
+
+@pytest.mark.parametrize("method, labels", [("rl-vlm-f", 12), ("erl-vlm", 18)])
+def test_image_pairs_and_ratings_are_asked_on_their_own_views(tmp_path, method, labels):
+    proc = _train(tmp_path, "run", "--method", method)
+    given = [body for _, url in _sessions(proc) for body in _answer_any(url)]
+    assert proc.wait() == 0, proc.output
+    assert len(given) == labels
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["labels"] == labels and "teacher" not in summary["offline_stand_ins"]
+
+
 # -- in a real browser (make test-browser) --------------------------------------------------------------------------
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
