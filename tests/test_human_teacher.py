@@ -20,8 +20,6 @@ from corerl.feedback.human import HumanAnswers, Item, LabelingPage
 from corerl.preferences import PreferenceStore
 from corerl.types import importance_weights
 
-pytestmark = pytest.mark.xdist_group("human-teacher")
-
 SLIDERS = ([0.0, 0.3, 1.0], [0.6, 0.2, 0.0])
 
 
