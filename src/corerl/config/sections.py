@@ -112,9 +112,7 @@ class SACConfig:
     log_std_max: float = 2.0
     """Upper bound of the actor's log standard deviation."""
     update: UpdatePath = "fused"
-    """How the float32 gradients are computed: fused (hand-derived, no autograd graph, larger matmuls; the
-    default) or autograd (the reference path, always used with bfloat16). Same losses, same noise, equal to float
-    tolerance (docs/performance.md)."""
+    """float32 gradients: fused (hand-derived, faster) or autograd (the reference; always with bfloat16)."""
     precision: Precision = "float32"
     """Matmul precision of the gradient update: float32; bfloat16 (autocast: the hidden-to-hidden matmuls run in bf16,
     while each network's input and output layers, the losses, the parameters and Adam stay float32); or auto (bfloat16
@@ -172,8 +170,7 @@ class TeacherConfig:
 
     teacher: TeacherName = "simulated"
     """simulated (offline VLM stand-in that reads the shown frames' visible state), scripted (B-Pref's oracle
-    teacher on the benchmark's dense reward), vlm (a real VLM), human (a person, on a local web page:
-    ``--human.*``, docs/human-teacher.md)."""
+    teacher on the benchmark's dense reward), vlm (a real VLM), human (a person on a local page, --human.*)."""
     frames_per_clip: Count = 3
     """Frames of each segment shown to the VLM (paper: 3)."""
     noise_scale: NonNegative = 1.0
@@ -369,15 +366,13 @@ class HumanConfig:
     """A person as the teacher (``--teacher human``): the local labeling page each query session serves."""
 
     host: str = "127.0.0.1"
-    """Address the page is served on (only this machine by default; another address exposes it to the network,
-    still behind the run's token)."""
+    """Address of the page (127.0.0.1: this machine only; any other is still behind the run's token)."""
     port: Port = 0
-    """Port of the page (0: a free port, printed with the page's address)."""
+    """Port of the page (0: a free one, printed)."""
     timeout: NonNegative = 0.0
     """Seconds a query session waits for its answers (0: as long as it takes)."""
     on_timeout: OnTimeout = "pause"
-    """When a session times out: skip (its unanswered pairs are skipped and the run goes on) or pause (the run
-    stops with exit code 3 and its answers kept; ``corerl train --resume`` asks only the unanswered pairs)."""
+    """After a timeout: skip the unanswered pairs, or pause (exit code 3, answers kept; --resume asks the rest)."""
 
 
 @dataclass
