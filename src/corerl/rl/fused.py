@@ -89,7 +89,8 @@ class FusedUpdate:
             q_pi, chosen = q_pi_members.min(0)
             critic_loss = (q - target_q).square().mean(-1).sum()
             actor_loss = (alpha * pi_log_prob - q_pi).mean()
-            alpha_loss = (sac.log_alpha.detach().exp() * (-pi_log_prob - sac.target_entropy)).mean()
+            entropy_gap = (-pi_log_prob - sac.target_entropy).mean()  # d alpha_loss / d log_alpha = alpha * this
+            alpha_loss = alpha * entropy_gap
 
             # d/d q_all: the critic loss on the first B rows, -1/B on the chosen member of the actor loss's rows
             dq = torch.zeros_like(q_all)
@@ -105,7 +106,7 @@ class FusedUpdate:
             g_raw = g_log_std * half_range * (1 - p_t.square())
             _mlp_backward([h[b:] for h in acts], linears, torch.cat([g_mean, g_raw], -1), ws)
 
-            sac.log_alpha.grad.copy_(sac.log_alpha.detach().exp() * (-pi_log_prob - sac.target_entropy).mean())
+            sac.log_alpha.grad.copy_(alpha * entropy_gap)
         return {
             "critic_loss": critic_loss,
             "actor_loss": actor_loss,
