@@ -147,6 +147,39 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
     assert len(json.loads((out / "sweep.json").read_text())["invocations"]) == 2
 
 
+def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_exactly(reference_sweep, tmp_path):
+    out = tmp_path / "stopped"
+    command = [sys.executable, "-m", "corerl", "sweep", *GRID, "--out", str(out), "--status-every", "2"]
+    proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 240
+    try:
+        while time.time() < deadline:  # a trial past its mid-run checkpoint (step 500), not finished
+            mid = [
+                n
+                for n in NAMES
+                if not (out / n / "summary.json").exists() and (out / n / "metrics.csv").exists() and _metrics(out / n)
+            ]
+            if mid:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the sweep reached no mid-run state in time")
+        proc.send_signal(signal.SIGTERM)  # the driver only, as a scheduler or `kill` would
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130
+    assert "interrupted; rerun the same command" in err.decode()
+    assert not list(out.glob("*/failed.json"))
+    assert "interrupted (TrialInterrupted)" in (out / mid[0] / "trial.log").read_text()
+    assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
+    for name in NAMES:
+        assert _metrics(out / name) == _metrics(reference_sweep / name), name
+        assert _labels(out / name) == _labels(reference_sweep / name), name
+
+
 def test_a_failing_trial_is_recorded_while_the_others_finish(tmp_path, capsys):
     grid = Grid(("metaworld/drawer-open",), ("env-dense",), (0, 1), "smoke", {"steps": (600,)})
     out = tmp_path / "s"

@@ -488,7 +488,8 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"corerl: error: {err}\n")
         return 2
     except KeyboardInterrupt:
-        sys.stderr.write("corerl: interrupted; resume with --resume RUN_DIR (continues from the last checkpoint)\n")
+        again = "rerun the same command" if args.command == "sweep" else "resume with --resume RUN_DIR"
+        sys.stderr.write(f"corerl: interrupted; {again} (continues from the last checkpoint)\n")
         return 130
     return 0
 

@@ -11,6 +11,8 @@ import contextlib
 import fcntl
 import json
 import shutil
+import signal
+import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor
@@ -30,7 +32,9 @@ def run_trial(run_dir: str, config_json: str) -> dict:
 
     With a checkpoint the run resumes from it exactly; without one (killed before its first checkpoint) the folder
     is cleared, keeping the query cache and the log, and the run starts over. An exception is recorded in
-    ``failed.json`` and returned, never raised. An exclusive lock on the folder keeps a second process out.
+    ``failed.json`` and returned, never raised. An interruption (SIGTERM, SIGINT, ``SystemExit``) is not a
+    failure: it is logged and re-raised, and the next invocation resumes the trial from its last checkpoint. An
+    exclusive lock on the folder keeps a second process out.
     """
     from corerl.config import from_dict
     from corerl.trainer import CHECKPOINT, Trainer
@@ -44,7 +48,8 @@ def run_trial(run_dir: str, config_json: str) -> dict:
             return {"status": "failed", "error": f"{folder} is being run by another process"}
         started = time.time()
         try:
-            with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+            quiet = contextlib.redirect_stdout(log), contextlib.redirect_stderr(log)
+            with interrupt_on_sigterm(TrialInterrupted), quiet[0], quiet[1]:
                 config = from_dict(json.loads(config_json))
                 resume = (folder / CHECKPOINT).exists()
                 if not resume:
@@ -59,7 +64,10 @@ def run_trial(run_dir: str, config_json: str) -> dict:
                 "seconds": time.time() - started,
                 "final_eval_success": summary.get("final_eval_success"),
             }
-        except BaseException as err:  # a trial's failure is data; the sweep goes on
+        except (KeyboardInterrupt, SystemExit, TrialInterrupted) as err:
+            log.write(f"[{time.strftime('%Y-%m-%d %H:%M:%S')}] interrupted ({type(err).__name__}); not a failure\n")
+            raise
+        except Exception as err:  # a trial's failure is data; the sweep goes on
             record = {
                 "error": f"{type(err).__name__}: {err}".splitlines()[0][:500],
                 "traceback": traceback.format_exc(),
@@ -67,9 +75,28 @@ def run_trial(run_dir: str, config_json: str) -> dict:
             }
             (folder / FAILED).write_text(json.dumps(record, indent=2))
             log.write(record["traceback"])
-            if isinstance(err, KeyboardInterrupt):
-                raise
             return {"status": "failed", "error": record["error"]}
+
+
+class TrialInterrupted(BaseException):
+    """Raised in a trial's process on SIGTERM (a stopped sweep, a preempted node): the trial is not failed."""
+
+
+@contextlib.contextmanager
+def interrupt_on_sigterm(exception: type[BaseException]):
+    """Inside the block SIGTERM raises ``exception`` (only in the main thread, where Python runs handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise exception(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class Engine(Protocol):
@@ -84,7 +111,8 @@ class Engine(Protocol):
 
     def result(self, handle: Any) -> dict: ...
 
-    def shutdown(self) -> None: ...
+    def shutdown(self, interrupted: bool = False) -> None:
+        """Release the workers; ``interrupted``: stop the running trials first (they stay resumable)."""
 
 
 class LocalEngine:
@@ -109,7 +137,14 @@ class LocalEngine:
         except Exception as err:  # the worker process died (killed, out of memory)
             return {"status": "failed", "error": f"worker process died: {type(err).__name__}: {err}"}
 
-    def shutdown(self) -> None:
+    def shutdown(self, interrupted: bool = False) -> None:
+        if interrupted:  # a pool's shutdown leaves running workers running: stop them (SIGTERM, then wait)
+            processes = list(getattr(self._pool, "_processes", {}).values())
+            for process in processes:
+                with contextlib.suppress(ProcessLookupError, ValueError):
+                    process.terminate()
+            for process in processes:
+                process.join(timeout=60)
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
@@ -157,5 +192,5 @@ class RayEngine:
         except Exception as err:  # the worker died (killed, out of memory), or the node was lost
             return {"status": "failed", "error": f"Ray worker failed: {type(err).__name__}: {str(err)[:300]}"}
 
-    def shutdown(self) -> None:
-        self._ray.shutdown()
+    def shutdown(self, interrupted: bool = False) -> None:
+        self._ray.shutdown()  # ends this driver's tasks (SIGTERM in their workers) on a local instance or cluster

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from corerl.config import to_json
 from corerl.errors import ConfigError
-from corerl.sweep.engines import FAILED, Engine, LocalEngine, RayEngine
+from corerl.sweep.engines import FAILED, Engine, LocalEngine, RayEngine, interrupt_on_sigterm
 from corerl.sweep.grid import Grid, Trial, check_existing, trials
 
 MANIFEST = "sweep.json"
@@ -165,7 +165,9 @@ def run_sweep(
     """Run every trial of ``grid`` not yet done into ``out``; returns the counts ``{"done", "failed", "ran"}``.
 
     Finished trials are skipped, started ones continue from their checkpoints, failed ones are skipped unless
-    ``retry_failed``. A trial that fails is recorded (``failed.json``) while the others go on.
+    ``retry_failed``. A trial that fails is recorded (``failed.json``) while the others go on. SIGTERM stops the
+    sweep as Ctrl-C does (``KeyboardInterrupt``): the running trials are stopped, none is recorded as failed, and
+    the same command resumes them.
     """
     write = write or (lambda text: print(text, file=sys.stderr, flush=True))
     plan = plan_sweep(grid, out, resources, torch_threads)
@@ -191,30 +193,37 @@ def run_sweep(
     )
     write(f"sweep {out}: {len(plan)} trials, {len(todo)} to run, {engine.slots} at a time ({resources.engine})")
     running: dict = {}
-    last, submitted = 0.0, 0
+    last, submitted, interrupted = 0.0, 0, False
     try:
-        while todo or running:
-            while todo and len(running) < engine.slots:
-                trial = todo.pop(0)
-                running[engine.submit(str(out / trial.name), to_json(trial.config))] = trial
-                submitted += 1
-            for handle in engine.wait(list(running), timeout=max(0.5, min(status_every, 5.0))):
-                trial = running.pop(handle)
-                result = engine.result(handle)
-                if result["status"] != "done":
-                    folder = out / trial.name
-                    if not (folder / FAILED).exists():
-                        (folder / FAILED).write_text(json.dumps({"error": result["error"]}, indent=2))
-                    write(f"  trial {trial.name} failed: {result['error']}")
-                else:
-                    write(f"  trial {trial.name} done in {_duration(result['seconds'])}")
-            if time.time() - last >= status_every:
-                write(progress.line({t.name for t in running.values()}))
-                last = time.time()
+        with interrupt_on_sigterm(KeyboardInterrupt):
+            while todo or running:
+                while todo and len(running) < engine.slots:
+                    trial = todo.pop(0)
+                    running[engine.submit(str(out / trial.name), to_json(trial.config))] = trial
+                    submitted += 1
+                for handle in engine.wait(list(running), timeout=max(0.5, min(status_every, 5.0))):
+                    _finished(running.pop(handle), engine.result(handle), out, write)
+                if time.time() - last >= status_every:
+                    write(progress.line({t.name for t in running.values()}))
+                    last = time.time()
+    except KeyboardInterrupt:
+        interrupted = True
+        write(f"sweep {out}: interrupted; stopping {len(running)} running trials, none recorded as failed")
+        raise
     finally:
-        engine.shutdown()
+        engine.shutdown(interrupted)
     write(progress.line(set()) + _failed_hint(out, plan))
     return _counts(out, plan, ran=submitted)
+
+
+def _finished(trial: Trial, result: dict, out: Path, write: Callable[[str], None]) -> None:
+    if result["status"] == "done":
+        write(f"  trial {trial.name} done in {_duration(result['seconds'])}")
+        return
+    folder = out / trial.name
+    if not (folder / FAILED).exists():  # the worker died (killed, out of memory) before it could record it
+        (folder / FAILED).write_text(json.dumps({"error": result["error"]}, indent=2))
+    write(f"  trial {trial.name} failed: {result['error']}")
 
 
 def _failed_hint(out: Path, plan: list[Trial]) -> str:
