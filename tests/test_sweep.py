@@ -263,6 +263,23 @@ def test_report_never_pools_runs_whose_settings_differ(tmp_path, capsys):
     assert "500 (3/4)" in out  # steps to 80 %: the three runs that reached it
 
 
+def test_report_pools_the_update_paths_and_fills_settings_added_since_a_run_unless_told_to_split(tmp_path, capsys):
+    _fake_run(tmp_path / "new", 0, 1.0)  # sac.update fused (today's default), scene.disturbance false
+    _fake_run(tmp_path / "old", 1, 0.0)
+    old = json.loads((tmp_path / "old" / "config.json").read_text())
+    del old["sac"]["update"], old["scene"]["disturbance"]  # written before either setting existed
+    (tmp_path / "old" / "config.json").write_text(json.dumps(old))
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "| RRM | 50.0 ± 50.0 (n=2)" in out and "differ" not in out
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r"), "--by", "sac.update"]) == 0
+    out = capsys.readouterr().out
+    assert '| RRM (sac.update="autograd") | 0.0 ± 0.0 (n=1)' in out  # a run from before the fused path
+    assert '| RRM (sac.update="fused") | 100.0 ± 0.0 (n=1)' in out
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r"), "--by", "sac.updat"]) == 2
+    assert "report --by sac.updat: no run has this setting" in capsys.readouterr().err
+
+
 def test_iqm_and_its_stratified_bootstrap_interval():
     from scipy.stats import trim_mean
 

@@ -164,11 +164,23 @@ def _cmd_agreement(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=2) if args.json else format_agreement(result))
 
 
+def _flat_keys(tree: dict, prefix: str = "") -> set[str]:
+    keys: set[str] = set()
+    for key, value in tree.items():
+        keys |= _flat_keys(value, f"{prefix}{key}.") if isinstance(value, dict) else {prefix + key}
+    return keys
+
+
 def _cmd_report(args: argparse.Namespace) -> None:
     from corerl.analysis.report import load_runs, plot, table, unfinished, write_csv
 
     runs = load_runs(args.run_dirs)
-    text = table(runs)
+    by = tuple(k for k in (args.by or "").split(",") if k)
+    known = set().union(*(_flat_keys(r["config"]) for r in runs))
+    for key in by:
+        if key not in known:
+            raise ConfigError(f"report --by {key}: no run has this setting (dotted names, e.g. sac.update)")
+    text = table(runs, by)
     missing = unfinished(args.run_dirs)
     if missing:
         text += f"\n\nNot in the tables ({len(missing)} trials not done): {', '.join(missing)}"
@@ -178,8 +190,8 @@ def _cmd_report(args: argparse.Namespace) -> None:
     (out / "report.md").write_text(f"# corerl report {sources}\n\n{text}\n")
     print(text)
     print(f"\nmarkdown: {out / 'report.md'}")
-    print(f"csv:      {write_csv(runs, out / 'report.csv')}")
-    print(f"curves:   {plot(runs, args.plot or out / 'report.png')}")
+    print(f"csv:      {write_csv(runs, out / 'report.csv', by)}")
+    print(f"curves:   {plot(runs, args.plot or out / 'report.png', by)}")
 
 
 def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:

@@ -472,6 +472,11 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         "--out", type=Path, default=None, help="folder of report.md, report.csv, report.png (default: the first given)"
     )
     report.add_argument("--plot", type=Path, default=None, help="PNG path (default: OUT/report.png)")
+    report.add_argument(
+        "--by",
+        default="",
+        help="settings that split rows even where they are pooled by default, e.g. sac.update,torch_threads",
+    )
     agree = sub.add_parser(
         "agreement",
         help="Cohen's kappa and the confusion table of a folder's stored labels against another label source",

@@ -38,9 +38,31 @@ def load_runs(run_dirs: list[Path]) -> list[dict]:
             with (run / "metrics.csv").open(newline="") as f:
                 rows = list(csv.DictReader(f))
             config_path = run / "config.json"
-            config = json.loads(config_path.read_text()) if config_path.exists() else {}
+            config = _with_defaults(json.loads(config_path.read_text())) if config_path.exists() else {}
             runs.append({"dir": run, "summary": summary, "rows": rows, "config": config})
     return runs
+
+
+SAME_LEARNING = ("sac.update",)
+"""Settings that choose how the same computation is carried out, and are pooled like the bookkeeping: ``sac.update``
+(the fused update computes the autograd path's gradients; ``tests/test_rl.py`` checks one step to 1e-4 and 50 steps
+to 1e-3, and ``docs/results.md`` has the two paths' 30k-step curves)."""
+
+
+def _with_defaults(config: dict) -> dict:
+    """A run's config with the settings added to corerl since it ran at their defaults, as a resumed run has them.
+
+    ``sac.update`` is left as stored: a run from before the setting took the autograd path, not today's default.
+    """
+    from corerl.config import from_dict, to_json
+
+    try:
+        filled = json.loads(to_json(from_dict(config)))
+    except Exception:  # a config this version cannot read: compared as stored
+        return config
+    if "update" not in config.get("sac", {"update": None}):
+        filled["sac"]["update"] = "autograd"
+    return filled
 
 
 def unfinished(run_dirs: list[Path]) -> list[str]:
@@ -110,16 +132,23 @@ class Group:
         return float(np.mean([float(r["summary"].get(key) or 0) for r in self.runs]))
 
 
-def group_runs(runs: list[dict]) -> tuple[list[Group], list[str]]:
+def group_runs(runs: list[dict], by: tuple[str, ...] = ()) -> tuple[list[Group], list[str]]:
     """Groups of runs that may be pooled, and one note per method whose runs of one task differ in settings.
 
     A method's rows are labelled by the settings that differ between its runs of the same task (settings that differ
-    only from task to task, such as a preset per task family, name no row).
+    only from task to task, such as a preset per task family, name no row). ``by``: settings (dotted, e.g.
+    ``sac.update`` or ``torch_threads``) that split rows even where they are pooled by default.
     """
     by_cell: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for run in runs:
         by_cell[(run["summary"].get("paper_row") or run["summary"]["method"], run["summary"]["task"])].append(run)
-    flats = {id(r): _flat(_learning_settings(r["config"], r["summary"]["method"])) for r in runs}
+
+    def settings(run: dict) -> dict:
+        learning = _flat(_learning_settings(run["config"], run["summary"]["method"]))
+        kept = {k: v for k, v in learning.items() if k not in SAME_LEARNING}
+        return kept | {k: _flat(run["config"]).get(k) for k in by}
+
+    flats = {id(r): settings(r) for r in runs}
     differing: dict[str, dict[str, set]] = defaultdict(dict)
     for (row, _), members in by_cell.items():
         for key in sorted(set().union(*(flats[id(r)] for r in members))):
@@ -214,9 +243,9 @@ def tables(groups: list[Group]) -> str:
     return "\n".join(out)
 
 
-def table(runs: list[dict]) -> str:
+def table(runs: list[dict], by: tuple[str, ...] = ()) -> str:
     """The report's markdown for ``runs``: tables, notes on settings that differ, and the stand-ins used."""
-    groups, notes = group_runs(runs)
+    groups, notes = group_runs(runs, by)
     text = tables(groups)
     if notes:
         text += "\n\n" + "\n".join(f"Note: {n}" for n in notes)
@@ -226,9 +255,9 @@ def table(runs: list[dict]) -> str:
     return text
 
 
-def write_csv(runs: list[dict], path: Path) -> Path:
+def write_csv(runs: list[dict], path: Path, by: tuple[str, ...] = ()) -> Path:
     """One CSV row per (task, method, settings) group: n, seeds, mean, std, IQM and its CI, steps to 80 %, costs."""
-    groups, _ = group_runs(runs)
+    groups, _ = group_runs(runs, by)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
@@ -251,14 +280,14 @@ def write_csv(runs: list[dict], path: Path) -> Path:
     return path
 
 
-def plot(runs: list[dict], path: Path) -> Path:
+def plot(runs: list[dict], path: Path, by: tuple[str, ...] = ()) -> Path:
     """Per task: eval success (mean ± std band over seeds per row) and, per row, formal/residual episode returns."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups, _ = group_runs(runs)
+    groups, _ = group_runs(runs, by)
     tasks = list(dict.fromkeys(g.task for g in groups))
     fig, axes = plt.subplots(2, len(tasks), figsize=(5.5 * len(tasks), 7.5), squeeze=False)
     for col, task in enumerate(tasks):
