@@ -232,7 +232,9 @@ def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_pat
     assert (tmp_path / "r" / "report.md").read_text().startswith("# corerl report")
 
 
-def _fake_run(folder: Path, seed: int, success: float, kl_weight: float = 5.0, threads: int = 1) -> None:
+def _fake_run(
+    folder: Path, seed: int, success: float, kl_weight: float = 5.0, threads: int = 1, progress: float = 0.5
+) -> None:
     from corerl.config import apply_overrides, preset
 
     config = apply_overrides(
@@ -242,7 +244,7 @@ def _fake_run(folder: Path, seed: int, success: float, kl_weight: float = 5.0, t
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(to_json(config))
     (folder / "metrics.csv").write_text("step,episode\n500,1\n")
-    curve = [{"step": 500, "success": success, "return": 1.0, "progress": 0.5}]
+    curve = [{"step": 500, "success": success, "return": 1.0, "progress": progress}]
     summary = {"task": config.task, "method": "rrm", "paper_row": "RRM", "seed": seed, "metric": "success"}
     summary |= {"steps": 500, "final_eval_success": success, "final_eval_return": 1.0, "eval_curve": curve}
     summary |= {"steps_to_80pct_success": 500 if success >= 0.8 else None, "labels": 10}
@@ -264,14 +266,15 @@ def test_report_never_pools_runs_whose_settings_differ(tmp_path, capsys):
 
 
 def test_report_pools_the_update_paths_and_fills_settings_added_since_a_run_unless_told_to_split(tmp_path, capsys):
-    _fake_run(tmp_path / "new", 0, 1.0)  # sac.update fused (today's default), scene.disturbance false
-    _fake_run(tmp_path / "old", 1, 0.0)
+    _fake_run(tmp_path / "new", 0, 1.0, progress=0.9)  # sac.update fused (today's default), no disturbance
+    _fake_run(tmp_path / "old", 1, 0.0, progress=0.3)
     old = json.loads((tmp_path / "old" / "config.json").read_text())
     del old["sac"]["update"], old["scene"]["disturbance"]  # written before either setting existed
     (tmp_path / "old" / "config.json").write_text(json.dumps(old))
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 0
     out = capsys.readouterr().out
     assert "| RRM | 50.0 ± 50.0 (n=2)" in out and "differ" not in out
+    assert "| RRM | 0.60 ± 0.30 (n=2) |" in out  # final task progress (ground truth), population std
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r"), "--by", "sac.update"]) == 0
     out = capsys.readouterr().out
     assert '| RRM (sac.update="autograd") | 0.0 ± 0.0 (n=1)' in out  # a run from before the fused path

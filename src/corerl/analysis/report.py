@@ -188,6 +188,12 @@ def _score_text(g: Group) -> str:
     return f"{s.mean():.1f} ± {s.std():.1f} (n={len(s)}); IQM {_ci_text(s)}"
 
 
+def _progress_text(g: Group) -> str:
+    values = [r["summary"]["eval_curve"][-1].get("progress") for r in g.runs if r["summary"].get("eval_curve")]
+    values = np.array([v for v in values if v is not None], dtype=float)
+    return f"{values.mean():.2f} ± {values.std():.2f} (n={len(values)})" if len(values) else "-"
+
+
 def _steps_text(g: Group) -> str:
     steps = [r["summary"].get("steps_to_80pct_success") for r in g.runs]
     reached = [s for s in steps if s is not None]
@@ -195,7 +201,8 @@ def _steps_text(g: Group) -> str:
 
 
 def tables(groups: list[Group]) -> str:
-    """Markdown: Table 1 (mean ± std and IQM with 95 % CI per task), steps to 80 %, Table 3 and Table 4."""
+    """Markdown: Table 1 (mean ± std and IQM with 95 % CI per task), final task progress, steps to 80 %, Table 3
+    and Table 4."""
     tasks, rows, cells = _cells(groups)
     short = [t.split("/")[-1] for t in tasks]
     success_tasks = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
@@ -217,6 +224,16 @@ def tables(groups: list[Group]) -> str:
             complete = len(strata) == len(success_tasks)
             line.append(f"{_ci_text(np.concatenate(strata), strata)} (n={n})" if complete else "- (not every task)")
         out.append("| " + " | ".join(line) + " |")
+    out += [
+        "",
+        "**Final evaluation: task progress** (ground truth, 0 to 1: mean over the evaluation's episodes of the "
+        "progress at their end, as the task's analyses define it; a measure for the reader, which no method sees); "
+        "mean ± std over seeds",
+        "",
+        "| method | " + " | ".join(short) + " |",
+        "|---|" + "---|" * len(tasks),
+    ]
+    out += ["| " + " | ".join(_line(row, tasks, cells, _progress_text)) + " |" for row in rows]
     out += ["", "**Steps to 80 % success** (mean over the runs that reached it; reached / n)", ""]
     out += ["| method | " + " | ".join(short) + " |", "|---|" + "---|" * len(tasks)]
     for row in rows:
