@@ -9,6 +9,8 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -170,6 +172,16 @@ def test_a_session_that_times_out_pauses_the_run(tmp_path):
     assert "corerl: paused: the labeling session timed out after 1 s with 4 of 4 unanswered" in proc.stdout.read()
 
 
+def _poll_status(url: str, statuses: list[str]) -> None:
+    base, token = url.split("/?token=")
+    while True:
+        try:
+            statuses.append(_get(f"{base}/api/state?token={token}")[1]["status"])
+        except OSError:
+            return
+        time.sleep(0.5)
+
+
 def _answer_any(url: str) -> list[dict]:
     """Answer every question of a session whatever its kind (image pairs: left; ratings: the best class)."""
     base, token = url.split("/?token=")
@@ -189,8 +201,15 @@ def _answer_any(url: str) -> list[dict]:
 @pytest.mark.parametrize("method, labels", [("rl-vlm-f", 12), ("erl-vlm", 18)])
 def test_image_pairs_and_ratings_are_asked_on_their_own_views(tmp_path, method, labels):
     proc = _train(tmp_path, "run", "--method", method)
-    given = [body for _, url in _sessions(proc) for body in _answer_any(url)]
+    given, statuses, poller = [], [], None
+    for _, url in _sessions(proc):
+        if poller is None:  # the page's own polling, until the run stops serving it
+            poller = threading.Thread(target=_poll_status, args=(url, statuses), daemon=True)
+            poller.start()
+        given += _answer_any(url)
     assert proc.wait() == 0, proc.output
+    poller.join(timeout=30)
+    assert statuses[-1] == "done"  # told before the page went away
     assert len(given) == labels
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["labels"] == labels and "teacher" not in summary["offline_stand_ins"]

@@ -90,6 +90,7 @@ class Trainer:
         self._critic_resets: list[int] = []
         self._preferences: PreferenceStore | None = None
         self._render_task = None
+        self.labelers: list = []  # closed at the end of the run (a person's labeling page then says it is done)
         self._clock = time.perf_counter()
         self.bar_label = "train"
         saved = checkpoint.load(self.run_dir / CHECKPOINT, self.device) if resume else None
@@ -421,6 +422,9 @@ class Trainer:
         summary = build_summary(self, video)
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         self.log.close()
+        for labeler in self.labelers:
+            if callable(getattr(labeler, "close", None)):
+                labeler.close()
         return summary
 
     # -- checkpoints -------------------------------------------------------------------------------------------
@@ -530,6 +534,7 @@ class _Setup:
                 labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir, cfg.task, human)
             else:
                 raise ConfigError(f"unknown labeler kind {kind!r}; valid: video, image, rating, similarity")
+        trainer.labelers.append(labeler)
         return with_truth(labeler, trainer.truth)
 
     def critic(self):

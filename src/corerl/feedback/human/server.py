@@ -65,6 +65,7 @@ class LabelingPage:
         self._session: int | None = None
         self._items: list[Item] = []
         self._status = "waiting"
+        self._served: str | None = None  # the status the page was last told
         self._httpd = ThreadingHTTPServer((host, port), _handler(self))
         self._httpd.daemon_threads = True
         self._thread = threading.Thread(target=self._httpd.serve_forever, name="corerl-labeling-page", daemon=True)
@@ -103,7 +104,19 @@ class LabelingPage:
         """End the session (``waiting`` for the next one, ``paused`` when the run stops, ``done`` at the end)."""
         with self._changed:
             self._session, self._items, self._status = None, [], status
+            self._served = None
             self._changed.notify_all()
+
+    def wait_shown(self, timeout: float) -> bool:
+        """Block until the page has been told the current status (True), or ``timeout`` seconds pass (False)."""
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while self._served != self._status:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._changed.wait(timeout=left)
+            return True
 
     def shutdown(self) -> None:
         """Stop serving."""
@@ -118,6 +131,8 @@ class LabelingPage:
         """What ``/api/state`` answers: the session's counts and its first unanswered item."""
         with self._changed:
             left = self._left()
+            self._served = self._status
+            self._changed.notify_all()
             return {
                 "info": self.info,
                 "status": self._status,

@@ -103,9 +103,10 @@ class HumanTeacher:
         return {"images_sent": 0, "tokens": 0, "cost_usd": 0.0, "answers": len(self.answers)}
 
     def close(self) -> None:
-        """Stop serving the page (a run that ends shows it as done)."""
+        """Stop serving the page, once an open page has been told that the run is done (up to 3 s)."""
         if self.page is not None:
             self.page.close_session("done")
+            self.page.wait_shown(timeout=3.0)  # the page asks every second
             self.page.shutdown()
             self.page = None
 
