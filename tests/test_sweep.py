@@ -201,6 +201,22 @@ def test_a_failing_trial_is_recorded_while_the_others_finish(tmp_path, capsys):
     assert not (folder / "failed.json").exists()
 
 
+def test_a_trial_run_by_another_process_is_left_alone_and_not_failed(tmp_path, capsys):
+    import fcntl
+
+    argv = ["sweep", "--tasks", "metaworld/drawer-open", "--methods", "env-dense", "--seeds", "0"]
+    argv += ["--preset", "smoke", "--steps", "600", "--out", str(tmp_path), "--engine", "local"]
+    folder = tmp_path / "metaworld-drawer-open_env-dense_s0"
+    folder.mkdir()
+    with (folder / ".lock").open("w") as lock:  # as a second sweep on the same folder, or a leftover worker, holds it
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(argv) == 1  # not every trial is done
+    captured = capsys.readouterr()
+    assert json.loads(captured.out.strip()) == {"done": 0, "failed": 0, "ran": 1, "trials": 1}
+    assert "is being run by another process (not recorded as failed)" in captured.err
+    assert not (folder / "failed.json").exists() and not (folder / "config.json").exists()
+
+
 def test_a_rerun_with_other_settings_is_refused(reference_sweep, capsys):
     assert main(["sweep", *GRID, "--steps", "1200", "--out", str(reference_sweep), "--engine", "local"]) == 2
     assert "holds a run with other settings (--steps differ)" in capsys.readouterr().err

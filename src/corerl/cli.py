@@ -228,7 +228,7 @@ def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
         status_every=args.status_every,
     )
     print(json.dumps(counts))
-    return 1 if counts["failed"] else 0
+    return 0 if counts["done"] == counts["trials"] else 1  # failed, or run by another process
 
 
 def _names(text: str, option: str) -> list[str]:

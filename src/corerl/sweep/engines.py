@@ -28,7 +28,7 @@ _KEPT = (LOG, "query_cache.sqlite", FAILED)  # survive a restart from scratch (n
 
 
 def run_trial(run_dir: str, config_json: str) -> dict:
-    """Run (or continue) one trial in ``run_dir`` to its end; returns ``{"status": "done"|"failed", ...}``.
+    """Run (or continue) one trial in ``run_dir`` to its end; returns ``{"status": "done"|"failed"|"busy", ...}``.
 
     With a checkpoint the run resumes from it exactly; without one (killed before its first checkpoint) the folder
     is cleared, keeping the query cache and the log, and the run starts over. An exception is recorded in
@@ -44,8 +44,8 @@ def run_trial(run_dir: str, config_json: str) -> dict:
     with (folder / ".lock").open("w") as lock, (folder / LOG).open("a", buffering=1) as log:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            return {"status": "failed", "error": f"{folder} is being run by another process"}
+        except BlockingIOError:  # another sweep, or a worker its driver left behind: not a failure of the trial
+            return {"status": "busy", "error": f"{folder} is being run by another process"}
         started = time.time()
         try:
             quiet = contextlib.redirect_stdout(log), contextlib.redirect_stderr(log)
