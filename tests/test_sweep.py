@@ -291,6 +291,13 @@ def test_report_pools_the_update_paths_and_fills_settings_added_since_a_run_unle
     out = capsys.readouterr().out
     assert "| RRM | 50.0 ± 50.0 (n=2)" in out and "differ" not in out
     assert "| RRM | 0.60 ± 0.30 (n=2) |" in out  # final task progress (ground truth), population std
+    with (tmp_path / "r" / "report.csv").open(newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert (row["final_progress_mean"], row["final_progress_std"], row["final_return_mean"]) == (
+        "0.6000",
+        "0.3000",
+        "1.0000",
+    )
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r"), "--by", "sac.update"]) == 0
     out = capsys.readouterr().out
     assert '| RRM (sac.update="autograd") | 0.0 ± 0.0 (n=1)' in out  # a run from before the fused path

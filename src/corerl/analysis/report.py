@@ -281,6 +281,7 @@ def write_csv(runs: list[dict], path: Path, by: tuple[str, ...] = ()) -> Path:
         writer.writerow(
             ["task", "method", "settings", "metric", "n", "seeds", "mean", "std", "iqm", "iqm_ci_low", "iqm_ci_high"]
             + ["steps_to_80pct_mean", "reached_80pct", "labels", "images", "tokens", "cost_usd", "wall_hours"]
+            + ["final_progress_mean", "final_progress_std", "final_return_mean", "final_return_std"]
         )
         for g in groups:
             s = g.scores()
@@ -293,8 +294,17 @@ def write_csv(runs: list[dict], path: Path, by: tuple[str, ...] = ()) -> Path:
                 + [f"{np.mean(reached):.0f}" if reached else "", len(reached), f"{g.mean('labels'):.1f}"]
                 + [f"{g.mean('images_queried'):.1f}", f"{g.mean('tokens'):.1f}", f"{g.mean('cost_usd'):.6f}"]
                 + [f"{g.mean('wall_hours'):.4f}"]
+                + _mean_std(
+                    [r["summary"]["eval_curve"][-1].get("progress") for r in g.runs if r["summary"].get("eval_curve")]
+                )
+                + _mean_std([r["summary"].get("final_eval_return") for r in g.runs])
             )
     return path
+
+
+def _mean_std(values: list) -> list[str]:
+    kept = np.array([v for v in values if v is not None], dtype=float)
+    return [f"{kept.mean():.4f}", f"{kept.std():.4f}"] if len(kept) else ["", ""]
 
 
 def plot(runs: list[dict], path: Path, by: tuple[str, ...] = ()) -> Path:
