@@ -1,5 +1,6 @@
 """``corerl sweep``: the grid, local Ray, resume after kill -9, failed trials; ``corerl report`` on a sweep."""
 
+import contextlib
 import csv
 import json
 import os
@@ -173,11 +174,56 @@ def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_e
     assert proc.returncode == 130
     assert "interrupted; rerun the same command" in err.decode()
     assert not list(out.glob("*/failed.json"))
-    assert "interrupted (TrialInterrupted)" in (out / mid[0] / "trial.log").read_text()
+    assert "interrupted (KeyboardInterrupt); not a failure" in (out / mid[0] / "trial.log").read_text()  # ray.cancel
     assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
     for name in NAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name
+
+
+def _holder_of(lock: Path, pids: list[int]) -> int | None:
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            if any(os.readlink(f"/proc/{pid}/fd/{fd}") == str(lock) for fd in os.listdir(f"/proc/{pid}/fd")):
+                return pid
+    return None
+
+
+def test_local_engine_a_killed_worker_fails_its_trial_alone_and_sigterm_stops_the_rest(tmp_path):
+    out = tmp_path / "s"
+    argv = ["sweep", "--tasks", "metaworld/drawer-open", "--methods", "env-dense", "--seeds", "0,1", "--preset"]
+    argv += ["smoke", "--steps", "2000", "--out", str(out), "--engine", "local", "--max-concurrent", "2"]
+    command = [sys.executable, "-m", "corerl", *argv, "--status-every", "1"]
+    proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    first, second = (out / f"metaworld-drawer-open_env-dense_s{seed}" for seed in (0, 1))
+    try:
+        deadline = time.time() + 240
+        victim = None
+        while victim is None and time.time() < deadline:  # the process that holds the second trial's lock
+            children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout
+            victim = _holder_of(second / ".lock", [int(p) for p in children.split()])
+            time.sleep(0.2)
+        assert victim, "the second trial never started"
+        os.kill(victim, signal.SIGKILL)
+        while not (second / "failed.json").exists() and time.time() < deadline:
+            time.sleep(0.2)
+        while not (first / "metrics.csv").exists() or not _metrics(first):  # past its first checkpoint
+            assert time.time() < deadline, "the first trial reached no checkpoint in time"
+            time.sleep(0.2)
+        assert proc.poll() is None  # the sweep goes on after a worker died
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err.decode()
+    assert "worker process died (exit code -9)" in json.loads((second / "failed.json").read_text())["error"]
+    assert not (first / "failed.json").exists() and not (first / "summary.json").exists()
+    assert "interrupted (TrialInterrupted)" in (first / "trial.log").read_text()
+    assert main([*argv, "--retry-failed"]) == 0  # nothing holds a lock: both continue and finish
+    for folder in (first, second):
+        assert json.loads((folder / "summary.json").read_text())["steps"] == 2000
 
 
 def test_a_failing_trial_is_recorded_while_the_others_finish(tmp_path, capsys):
@@ -226,10 +272,15 @@ def test_a_setting_added_since_a_trial_started_takes_its_default(tmp_path):
     grid = Grid(("metaworld/drawer-open",), ("env-dense",), (0,), "smoke")
     (trial,) = plan_sweep(grid, tmp_path, Resources("local"))
     stored = json.loads(to_json(trial.config))
-    del stored["scene"]["disturbance"]  # a run folder written before the setting existed
+    del stored["scene"]["disturbance"], stored["sac"]["update"]  # a run folder written before both settings existed
     (tmp_path / trial.name).mkdir()
     (tmp_path / trial.name / "config.json").write_text(json.dumps(stored))
     plan_sweep(grid, tmp_path, Resources("local"))  # the same sweep: accepted
+    from corerl.trainer import load_run_config
+
+    config = load_run_config(tmp_path / trial.name)  # what a resumed trial runs with
+    assert config.scene.disturbance is False and config.sac.update == "autograd"  # the only update path back then
+    assert trial.config.sac.update == "fused"
 
 
 def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_path, capsys):

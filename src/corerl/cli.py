@@ -175,7 +175,7 @@ def _cmd_report(args: argparse.Namespace) -> None:
     from corerl.analysis.report import load_runs, plot, table, unfinished, write_csv
 
     runs = load_runs(args.run_dirs)
-    by = tuple(k for k in (args.by or "").split(",") if k)
+    by = tuple(k.strip() for k in (args.by or "").split(",") if k.strip())
     known = set().union(*(_flat_keys(r["config"]) for r in runs))
     for key in by:
         if key not in known:

@@ -43,26 +43,15 @@ def load_runs(run_dirs: list[Path]) -> list[dict]:
     return runs
 
 
-SAME_LEARNING = ("sac.update",)
-"""Settings that choose how the same computation is carried out, and are pooled like the bookkeeping: ``sac.update``
-(the fused update computes the autograd path's gradients; ``tests/test_rl.py`` checks one step to 1e-4 and 50 steps
-to 1e-3, and ``docs/results.md`` has the two paths' 30k-step curves)."""
-
-
 def _with_defaults(config: dict) -> dict:
-    """A run's config with the settings added to corerl since it ran at their defaults, as a resumed run has them.
-
-    ``sac.update`` is left as stored: a run from before the setting took the autograd path, not today's default.
-    """
+    """A run's config as a resumed run reads it: settings added since it ran at their defaults (``sac.update``: at
+    autograd, what runs before it took; see ``corerl.config.validation.LEGACY_DEFAULTS``)."""
     from corerl.config import from_dict, to_json
 
     try:
-        filled = json.loads(to_json(from_dict(config)))
+        return json.loads(to_json(from_dict(config)))
     except Exception:  # a config this version cannot read: compared as stored
         return config
-    if "update" not in config.get("sac", {"update": None}):
-        filled["sac"]["update"] = "autograd"
-    return filled
 
 
 def unfinished(run_dirs: list[Path]) -> list[str]:
@@ -143,9 +132,11 @@ def group_runs(runs: list[dict], by: tuple[str, ...] = ()) -> tuple[list[Group],
     for run in runs:
         by_cell[(run["summary"].get("paper_row") or run["summary"]["method"], run["summary"]["task"])].append(run)
 
+    from corerl.sweep import grid
+
     def settings(run: dict) -> dict:
         learning = _flat(_learning_settings(run["config"], run["summary"]["method"]))
-        kept = {k: v for k, v in learning.items() if k not in SAME_LEARNING}
+        kept = {k: v for k, v in learning.items() if k not in grid.SAME_LEARNING}
         return kept | {k: _flat(run["config"]).get(k) for k in by}
 
     flats = {id(r): settings(r) for r in runs}

@@ -177,6 +177,18 @@ def to_json(config: Any) -> str:
     return json.dumps(dataclasses.asdict(config), indent=2, sort_keys=True)
 
 
+LEGACY_DEFAULTS = {("sac", "update"): "autograd"}
+"""What a stored config that predates a setting ran with, where that differs from today's default: before
+``sac.update`` existed, every run took the autograd update."""
+
+
 def from_dict(data: dict[str, Any]) -> TrainConfig:
-    """Rebuild a :class:`TrainConfig` from :func:`to_json`'s output (types, choices and ranges checked)."""
+    """Rebuild a :class:`TrainConfig` from :func:`to_json`'s output (types, choices and ranges checked).
+
+    A setting added since the config was written takes its default, or its :data:`LEGACY_DEFAULTS` value.
+    """
+    for (section, key), value in LEGACY_DEFAULTS.items():
+        stored = data.get(section)
+        if isinstance(stored, dict) and key not in stored:
+            data = {**data, section: {**stored, key: value}}
     return apply_overrides(TrainConfig(), data)

@@ -15,8 +15,6 @@ import signal
 import threading
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor
-from concurrent.futures import wait as wait_futures
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -28,16 +26,16 @@ _KEPT = (LOG, "query_cache.sqlite", FAILED)  # survive a restart from scratch (n
 
 
 def run_trial(run_dir: str, config_json: str) -> dict:
-    """Run (or continue) one trial in ``run_dir`` to its end; returns ``{"status": "done"|"failed"|"busy", ...}``.
+    """Run (or continue) one trial in ``run_dir`` to its end; returns ``{"status": ..., ...}``, never raises.
 
-    With a checkpoint the run resumes from it exactly; without one (killed before its first checkpoint) the folder
-    is cleared, keeping the query cache and the log, and the run starts over. An exception is recorded in
-    ``failed.json`` and returned, never raised. An interruption (SIGTERM, SIGINT, ``SystemExit``) is not a
-    failure: it is logged and re-raised, and the next invocation resumes the trial from its last checkpoint. An
-    exclusive lock on the folder keeps a second process out.
+    ``status``: ``done``; ``failed`` (the error is also recorded in ``failed.json``); ``interrupted`` (SIGTERM, Ctrl-C
+    or a Ray cancel stopped it: not a failure, the next invocation resumes it); ``busy`` (another process holds the
+    folder's lock). With a checkpoint the run resumes from it exactly, with the config it was started with; without
+    one (killed before its first checkpoint) the folder is cleared, keeping the query cache and the log, and the run
+    starts over.
     """
     from corerl.config import from_dict
-    from corerl.trainer import CHECKPOINT, Trainer
+    from corerl.trainer import CHECKPOINT, Trainer, load_run_config
 
     folder = Path(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
@@ -50,8 +48,8 @@ def run_trial(run_dir: str, config_json: str) -> dict:
         try:
             quiet = contextlib.redirect_stdout(log), contextlib.redirect_stderr(log)
             with interrupt_on_sigterm(TrialInterrupted), quiet[0], quiet[1]:
-                config = from_dict(json.loads(config_json))
                 resume = (folder / CHECKPOINT).exists()
+                config = load_run_config(folder) if resume else from_dict(json.loads(config_json))
                 if not resume:
                     for path in folder.iterdir():
                         if path.name not in _KEPT and path.name != ".lock":
@@ -64,10 +62,10 @@ def run_trial(run_dir: str, config_json: str) -> dict:
                 "seconds": time.time() - started,
                 "final_eval_success": summary.get("final_eval_success"),
             }
-        except (KeyboardInterrupt, SystemExit, TrialInterrupted) as err:
+        except (KeyboardInterrupt, TrialInterrupted) as err:
             log.write(f"[{time.strftime('%Y-%m-%d %H:%M:%S')}] interrupted ({type(err).__name__}); not a failure\n")
-            raise
-        except Exception as err:  # a trial's failure is data; the sweep goes on
+            return {"status": "interrupted", "error": f"interrupted ({type(err).__name__})"}
+        except BaseException as err:  # a trial's failure is data (sys.exit in a library included); the sweep goes on
             record = {
                 "error": f"{type(err).__name__}: {err}".splitlines()[0][:500],
                 "traceback": traceback.format_exc(),
@@ -96,7 +94,7 @@ def interrupt_on_sigterm(exception: type[BaseException]):
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)  # None: set from C
 
 
 class Engine(Protocol):
@@ -115,37 +113,67 @@ class Engine(Protocol):
         """Release the workers; ``interrupted``: stop the running trials first (they stay resumable)."""
 
 
+STOP_GRACE_S = 60.0
+"""How long stopped trials get to unwind (they need no checkpoint: they resume from their last one)."""
+
+
+def _trial_process(run_dir: str, config_json: str, conn) -> None:
+    conn.send(run_trial(run_dir, config_json))
+    conn.close()
+
+
 class LocalEngine:
-    """Trials in worker processes on this machine, ``slots`` at a time (one fresh process per trial)."""
+    """Trials on this machine, ``slots`` at a time, each in a fresh spawned process of its own: one that dies
+    (killed, out of memory) fails that trial alone."""
 
     def __init__(self, slots: int) -> None:
         import multiprocessing
 
         self.slots = slots
-        self._pool = ProcessPoolExecutor(slots, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1)
+        self._context = multiprocessing.get_context("spawn")
+        self._running: dict[Any, Any] = {}  # process -> the parent's end of its pipe
 
-    def submit(self, run_dir: str, config_json: str) -> Future:
-        return self._pool.submit(run_trial, run_dir, config_json)
+    def submit(self, run_dir: str, config_json: str):
+        parent, child = self._context.Pipe(duplex=False)
+        process = self._context.Process(target=_trial_process, args=(run_dir, config_json, child), daemon=False)
+        process.start()
+        child.close()
+        self._running[process] = parent
+        return process
 
     def wait(self, handles: list, timeout: float) -> list:
-        done, _ = wait_futures(handles, timeout=timeout, return_when=FIRST_COMPLETED)
-        return list(done)
+        from multiprocessing.connection import wait
 
-    def result(self, handle: Future) -> dict:
+        ready = set(wait([p.sentinel for p in handles], timeout=timeout))
+        return [p for p in handles if p.sentinel in ready]
+
+    def result(self, handle) -> dict:
+        conn = self._running.pop(handle)
         try:
-            return handle.result()
-        except Exception as err:  # the worker process died (killed, out of memory)
-            return {"status": "failed", "error": f"worker process died: {type(err).__name__}: {err}"}
+            result = conn.recv() if conn.poll() else None
+        except (EOFError, OSError):
+            result = None
+        handle.join()
+        conn.close()
+        if result is None:
+            return {"status": "failed", "error": f"worker process died (exit code {handle.exitcode})"}
+        return result
 
     def shutdown(self, interrupted: bool = False) -> None:
-        if interrupted:  # a pool's shutdown leaves running workers running: stop them (SIGTERM, then wait)
-            processes = list(getattr(self._pool, "_processes", {}).values())
+        processes = [p for p in self._running if p.is_alive()]
+        if interrupted:
             for process in processes:
-                with contextlib.suppress(ProcessLookupError, ValueError):
-                    process.terminate()
-            for process in processes:
-                process.join(timeout=60)
-        self._pool.shutdown(wait=False, cancel_futures=True)
+                with contextlib.suppress(ProcessLookupError):
+                    process.terminate()  # SIGTERM: the trial unwinds (TrialInterrupted) and releases its lock
+        deadline = time.monotonic() + STOP_GRACE_S
+        for process in processes:
+            process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
+                process.join()
+        for conn in self._running.values():
+            conn.close()
+        self._running.clear()
 
 
 class RayEngine:
@@ -178,19 +206,29 @@ class RayEngine:
             )
         self.slots = min(fits, max_concurrent) if max_concurrent else fits
         self._remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(run_trial)
+        self._running: set = set()
 
     def submit(self, run_dir: str, config_json: str):
-        return self._remote.remote(run_dir, config_json)
+        handle = self._remote.remote(run_dir, config_json)
+        self._running.add(handle)
+        return handle
 
     def wait(self, handles: list, timeout: float) -> list:
         done, _ = self._ray.wait(handles, num_returns=1, timeout=timeout)
         return done
 
     def result(self, handle) -> dict:
+        self._running.discard(handle)
         try:
             return self._ray.get(handle)
         except Exception as err:  # the worker died (killed, out of memory), or the node was lost
             return {"status": "failed", "error": f"Ray worker failed: {type(err).__name__}: {str(err)[:300]}"}
 
     def shutdown(self, interrupted: bool = False) -> None:
-        self._ray.shutdown()  # ends this driver's tasks (SIGTERM in their workers) on a local instance or cluster
+        running = list(self._running)
+        if interrupted and running:  # KeyboardInterrupt in each running task: it unwinds and releases its lock
+            for handle in running:
+                self._ray.cancel(handle)
+            self._ray.wait(running, num_returns=len(running), timeout=STOP_GRACE_S)
+        self._running.clear()
+        self._ray.shutdown()

@@ -16,6 +16,11 @@ from corerl.run_checks import check_run
 BOOKKEEPING = ("seed", "torch_threads", "device", "progress_bar", "tensorboard", "checkpoint_every")
 """Top-level settings that choose where and how a run is computed, not what it learns: ``corerl report`` pools runs
 that differ only in these (the seed is what it pools over; the others leave the learning as it is)."""
+SAME_LEARNING = ("sac.update",)
+"""Settings that choose how the same computation is carried out: ``sac.update`` (the fused update computes the
+autograd path's gradients; ``tests/test_rl.py`` checks one step to 1e-4 and 50 steps to 1e-3, and
+``docs/results.md`` has both paths' 30k-step curves). ``corerl report`` pools runs that differ in them, and a sweep
+continues a trial started with another value (with the value it started with)."""
 
 
 @dataclass(frozen=True)
@@ -178,7 +183,7 @@ def check_existing(trial: Trial, run_dir: Path) -> None:
     # read as a run is resumed: a setting added to corerl since the run started takes its default
     stored = json.loads(to_json(from_dict(json.loads(path.read_text()))))
     wanted = json.loads(to_json(trial.config))
-    diffs = config_differences(stored, wanted)
+    diffs = [d for d in config_differences(stored, wanted) if d not in SAME_LEARNING]
     if diffs:
         shown = ", ".join(f"{flag(d)}" for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
         raise ConfigError(

@@ -223,6 +223,9 @@ def _finished(trial: Trial, result: dict, out: Path, write: Callable[[str], None
     if result["status"] == "busy":
         write(f"  trial {trial.name} not run: {result['error']} (not recorded as failed)")
         return
+    if result["status"] == "interrupted":
+        write(f"  trial {trial.name} {result['error']}: not recorded as failed; the same command resumes it")
+        return
     folder = out / trial.name
     if not (folder / FAILED).exists():  # the worker died (killed, out of memory) before it could record it
         (folder / FAILED).write_text(json.dumps({"error": result["error"]}, indent=2))

@@ -65,7 +65,8 @@ class LabelingPage:
         self._session: int | None = None
         self._items: list[Item] = []
         self._status = "waiting"
-        self._served: str | None = None  # the status the page was last told
+        self._served: str | None = None  # the status the page was last sent
+        self._page_seen = False
         self._httpd = ThreadingHTTPServer((host, port), _handler(self))
         self._httpd.daemon_threads = True
         self._thread = threading.Thread(target=self._httpd.serve_forever, name="corerl-labeling-page", daemon=True)
@@ -107,11 +108,21 @@ class LabelingPage:
             self._served = None
             self._changed.notify_all()
 
+    def mark_shown(self, status: str) -> None:
+        """The page has been sent ``status`` (called once the reply is written)."""
+        with self._changed:
+            self._served, self._page_seen = status, True
+            self._changed.notify_all()
+
     def wait_shown(self, timeout: float) -> bool:
-        """Block until the page has been told the current status (True), or ``timeout`` seconds pass (False)."""
+        """Block until the page has been sent the current status (True), or ``timeout`` seconds pass (False).
+
+        Returns False at once when no page has ever asked (nobody has it open)."""
         deadline = time.monotonic() + timeout
         with self._changed:
             while self._served != self._status:
+                if not self._page_seen:
+                    return False
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
@@ -131,8 +142,6 @@ class LabelingPage:
         """What ``/api/state`` answers: the session's counts and its first unanswered item."""
         with self._changed:
             left = self._left()
-            self._served = self._status
-            self._changed.notify_all()
             return {
                 "info": self.info,
                 "status": self._status,
@@ -219,7 +228,9 @@ def _handler(page: LabelingPage) -> type[BaseHTTPRequestHandler]:
                 return
             path = route[0]
             if path == "/api/state":
-                return self._json(HTTPStatus.OK, page.state())
+                state = page.state()
+                self._json(HTTPStatus.OK, state)
+                return page.mark_shown(state["status"])
             if path == "/":
                 html = (static / "index.html").read_text().replace("{{TOKEN}}", page.token)
                 return self._send(HTTPStatus.OK, html.encode(), "text/html; charset=utf-8")
