@@ -164,22 +164,11 @@ def _cmd_agreement(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=2) if args.json else format_agreement(result))
 
 
-def _flat_keys(tree: dict, prefix: str = "") -> set[str]:
-    keys: set[str] = set()
-    for key, value in tree.items():
-        keys |= _flat_keys(value, f"{prefix}{key}.") if isinstance(value, dict) else {prefix + key}
-    return keys
-
-
 def _cmd_report(args: argparse.Namespace) -> None:
-    from corerl.analysis.report import load_runs, plot, table, unfinished, write_csv
+    from corerl.analysis.report import check_by, load_runs, plot, table, unfinished, write_csv
 
     runs = load_runs(args.run_dirs)
-    by = tuple(k.strip() for k in (args.by or "").split(",") if k.strip())
-    known = set().union(*(_flat_keys(r["config"]) for r in runs))
-    for key in by:
-        if key not in known:
-            raise ConfigError(f"report --by {key}: no run has this setting (dotted names, e.g. sac.update)")
+    by = check_by(runs, args.by or "")
     text = table(runs, by)
     missing = unfinished(args.run_dirs)
     if missing:

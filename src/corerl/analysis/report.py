@@ -93,6 +93,18 @@ def _flat(tree: dict, prefix: str = "") -> dict:
     return out
 
 
+def check_by(runs: list[dict], text: str) -> tuple[str, ...]:
+    """``--by``'s comma-separated dotted settings; ConfigError for one that no run has."""
+    from corerl.errors import ConfigError
+
+    by = tuple(k.strip() for k in text.split(",") if k.strip())
+    known = set().union(*(_flat(r["config"]) for r in runs))
+    for key in by:
+        if key not in known:
+            raise ConfigError(f"report --by {key}: no run has this setting (dotted names, e.g. sac.update)")
+    return by
+
+
 @dataclass
 class Group:
     """Runs of one task and one method with the same learning settings (they differ only in the seed)."""
