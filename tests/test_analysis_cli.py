@@ -23,8 +23,19 @@ def test_frm_prints_every_search(capsys):
     assert out.count("search ") == 2 and "F_p" in out and "def reward_function" in out
 
 
-def test_rrm_prints_rho_per_alpha(capsys):
-    argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "40", "--episodes", "3", "--rrm.max-epochs", "1"]
+@pytest.fixture
+def short_episodes(monkeypatch):
+    """`collect` with 2 episodes of 100 steps per buffer (the sweep-into expert succeeds by step ~45)."""
+    from corerl.analysis import standalone
+
+    real = standalone.collect
+    monkeypatch.setattr(
+        standalone, "collect", lambda task, episodes, seed, **kw: real(task, 2, seed, episode_length=100, **kw)
+    )
+
+
+def test_rrm_prints_rho_per_alpha(short_episodes, capsys):
+    argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "40", "--rrm.max-epochs", "1"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "alpha 5:" in out and "alpha 0:" in out
@@ -46,13 +57,7 @@ def test_bad_kl_weights_is_one_clear_error(capsys):
     assert "--kl-weights" in capsys.readouterr().err
 
 
-def test_rrm_grid_prints_one_row_per_alpha_and_tau(monkeypatch, capsys):
-    from corerl.analysis import standalone
-
-    real = standalone.collect  # 2 short episodes per buffer (the sweep-into expert succeeds by step ~45)
-    monkeypatch.setattr(
-        standalone, "collect", lambda task, episodes, seed, **kw: real(task, 2, seed, episode_length=100, **kw)
-    )
+def test_rrm_grid_prints_one_row_per_alpha_and_tau(short_episodes, capsys):
     argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "20", "--kl-weights", "0,5"]
     argv += ["--temperatures", "1,0.1", "--seeds", "0,1", "--rrm.max-epochs", "1", "--rrm.members", "1"]
     assert main(argv) == 0

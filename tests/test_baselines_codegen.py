@@ -96,8 +96,10 @@ def test_text2reward_asks_a_person_and_feeds_their_words_back(tmp_path, monkeypa
     try:
         config = _smoke(
             "text2reward",
-            frm={"proposer": "llm", "provider": _llm(server), "searches": 2},
+            frm={"proposer": "llm", "provider": _llm(server), "searches": 2, "candidates": 1},
             codegen={"feedback": "human"},
+            video_size=64,
+            steps=300,  # the feedback is read in the search, before the SAC training that follows it
         )
         Trainer(config, tmp_path / "r").run()
     finally:
@@ -108,7 +110,9 @@ def test_text2reward_asks_a_person_and_feeds_their_words_back(tmp_path, monkeypa
     assert video.endswith("rollout.mp4") and (tmp_path / "r").exists()
     monkeypatch.setattr("sys.stdin", io.StringIO(""))
     with pytest.raises(ConfigError, match="no feedback"):
-        Trainer(_smoke("text2reward", codegen={"feedback": "human"}, frm={"searches": 2}), tmp_path / "q").run()
+        frm = {"searches": 2, "candidates": 1}
+        config = _smoke("text2reward", codegen={"feedback": "human"}, frm=frm, video_size=64)
+        Trainer(config, tmp_path / "q").run()
 
 
 def test_offline_critique_names_what_to_change():

@@ -23,9 +23,22 @@ from corerl.trainer import Trainer
 from corerl.types import Segment
 from tests.fake_openai import FakeOpenAI
 
+pytestmark = pytest.mark.xdist_group("baselines_vlm")  # one worker runs this module, each offline run once
+
 
 def _smoke(method, **kw):
     return apply_overrides(preset("smoke"), {"task": "metaworld/sweep-into", "method": method, **kw})
+
+
+@pytest.fixture(scope="module", params=["rl-vlm-f", "prefvlm", "erl-vlm"])
+def offline_run(request, tmp_path_factory):
+    """``(method, trainer, summary)`` of one offline smoke run (1,000 steps) per baseline; its checkpoint at step
+    500 is kept beside the run folder as ``at500.pt``, before the query sessions at 650 and 900."""
+    folder = tmp_path_factory.mktemp(request.param) / "run"
+    trainer = Trainer(_smoke(request.param), folder)
+    trainer.run(until=500)
+    shutil.copy(folder / "checkpoints" / "latest.pt", folder.parent / "at500.pt")
+    return request.param, trainer, trainer.run()
 
 
 # -- k-NN state entropy --------------------------------------------------------------------------------------------
@@ -192,9 +205,8 @@ def test_rating_answers():
 
 
 # -- end to end ------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("method", ["rl-vlm-f", "prefvlm", "erl-vlm"])
-def test_each_baseline_runs_offline_and_reports_its_labels(method, tmp_path):
-    summary = Trainer(_smoke(method), tmp_path / method).run()
+def test_each_baseline_runs_offline_and_reports_its_labels(offline_run):
+    method, trainer, summary = offline_run
     assert summary["method"] == method and summary["offline_stand_ins"] == ["teacher"]
     assert summary["critic_resets"] == 1 and summary["query_sessions"] == 3
     budget = {"rl-vlm-f": 12, "prefvlm": 24, "erl-vlm": 18}[method]
@@ -202,7 +214,7 @@ def test_each_baseline_runs_offline_and_reports_its_labels(method, tmp_path):
     per_label = {"rl-vlm-f": 2, "prefvlm": 20, "erl-vlm": 1}[method]
     assert summary["images_queried"] == budget * per_label
     assert summary["images_sent"] == 0 and summary["tokens"] == 0 and summary["cost_usd"] == 0.0
-    rows = list(csv.DictReader((tmp_path / method / "metrics.csv").open()))
+    rows = list(csv.DictReader((trainer.run_dir / "metrics.csv").open()))
     # the learned reward reaches the episode rows: 0 is the untrained model's value (the simulated VLM sees little
     # happen under random actions, so the first session may bring no comparable label; the run's end has some)
     assert [int(r["step"]) for r in rows] == [500, 1000] and float(rows[-1]["residual_return"]) != 0.0
@@ -220,20 +232,15 @@ def test_rl_vlm_f_and_prefvlm_use_their_own_budgets_and_models(tmp_path):
     assert pv.modules["residual"].sampler.length == 10
 
 
-@pytest.mark.parametrize("method", ["rl-vlm-f", "prefvlm", "erl-vlm"])
-def test_killed_baseline_run_resumes_exactly_without_asking_again(method, tmp_path):
-    config = _smoke(method, steps=1000, checkpoint_every=500)
-    full = Trainer(config, tmp_path / "full")
-    full.run()
-    part = Trainer(config, tmp_path / "part")
-    part.run(until=500)
-    saved = tmp_path / "at500.pt"
-    shutil.copy(part.run_dir / "checkpoints" / "latest.pt", saved)
-    part.run(until=1000)  # the sessions at 650 and 900 happen after that checkpoint
-    shutil.copy(saved, part.run_dir / "checkpoints" / "latest.pt")  # killed before the step-1000 checkpoint
-    store = (RatingStore if method == "erl-vlm" else PreferenceStore)(part.run_dir / "preferences.sqlite")
+def test_killed_baseline_run_resumes_exactly_without_asking_again(offline_run, tmp_path):
+    method, full, _ = offline_run
+    part = tmp_path / "part"
+    shutil.copytree(full.run_dir, part)
+    # killed after the sessions at 650 and 900 were stored, before the step-1000 checkpoint
+    shutil.copy(full.run_dir.parent / "at500.pt", part / "checkpoints" / "latest.pt")
+    store = (RatingStore if method == "erl-vlm" else PreferenceStore)(part / "preferences.sqlite")
     stored = len(store)
-    resumed = Trainer(config, tmp_path / "part", resume=True)
+    resumed = Trainer(full.config, part, resume=True)
     asked = []
     feedback = resumed.modules["rating" if method == "erl-vlm" else "residual"]
     if method == "erl-vlm":

@@ -61,15 +61,14 @@ def test_ablations_store_only_their_components(tmp_path):
 def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_queries(tmp_path):
     config = _smoke(steps=1500, checkpoint_every=1000)
     full = Trainer(config, tmp_path / "full")
-    full.run()
-
-    part = Trainer(config, tmp_path / "part")
-    part.run(until=500)
+    full.run(until=500)
     saved = tmp_path / "at500.pt"
-    shutil.copy(part.run_dir / "checkpoints" / "latest.pt", saved)
-    part.run(until=1000)  # labels of the session at 750 and the F_p search at 1000 happen after that checkpoint
-    shutil.copy(saved, part.run_dir / "checkpoints" / "latest.pt")  # killed before the step-1000 checkpoint
-    labelled_before = len(PreferenceStore(part.run_dir / "preferences.sqlite"))
+    shutil.copy(full.run_dir / "checkpoints" / "latest.pt", saved)
+    full.run(until=1000)  # labels of the session at 750 and the F_p search at 1000 happen after that checkpoint
+    shutil.copytree(full.run_dir, tmp_path / "part")  # the folder of a run killed here, before the step-1000
+    shutil.copy(saved, tmp_path / "part" / "checkpoints" / "latest.pt")  # checkpoint was written
+    full.run()
+    labelled_before = len(PreferenceStore(tmp_path / "part" / "preferences.sqlite"))
 
     resumed = Trainer(config, tmp_path / "part", resume=True)
     assert resumed.step == 500
@@ -79,7 +78,7 @@ def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_querie
     teacher.label = lambda pairs: (asked.extend(pairs), original(pairs))[1]
     resumed.run()
     assert asked == []  # every pair of the replayed session was found in the store by its query id
-    assert len(PreferenceStore(part.run_dir / "preferences.sqlite")) == labelled_before == 12
+    assert len(PreferenceStore(tmp_path / "part" / "preferences.sqlite")) == labelled_before == 12
 
     def labels(run):
         return [(p.query_id, pref.y) for p, pref in PreferenceStore(run / "preferences.sqlite").items()]

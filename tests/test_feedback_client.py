@@ -266,15 +266,25 @@ def test_connection_refused_is_one_error_naming_the_url(tmp_path):
     assert time.monotonic() - start < 5
 
 
-def test_after_an_outage_requests_are_sent_again_once_the_backoff_has_passed(server, tmp_path):
-    client = make_client(server, tmp_path, cache="off", max_retries=1, max_backoff_s=0.3)
+def test_after_an_outage_requests_are_sent_again_once_the_backoff_has_passed(server, tmp_path, monkeypatch):
+    import types
+
+    import corerl.feedback.client as client_module
+
+    # the client's clock is moved by hand, so a loaded machine cannot outlast the 60 s window between the calls
+    offset = [0.0]
+    clock = types.SimpleNamespace(**{k: getattr(time, k) for k in ("time", "sleep", "perf_counter")})
+    clock.monotonic = lambda: time.monotonic() + offset[0]
+    monkeypatch.setattr(client_module, "time", clock)
+    client = make_client(server, tmp_path, cache="off", max_retries=1, max_backoff_s=60.0)
     server.script.extend([("status", 500, {}, None)] * 2)
     with pytest.raises(ProviderError, match="gave up"):
         client.complete(ask("a"))
+    offset[0] = 59.0
     with pytest.raises(ProviderError, match="not sent"):
         client.complete(ask("b"))
     assert len(server.requests) == 2
-    time.sleep(0.35)
+    offset[0] = 61.0
     assert client.complete(ask("c")).texts == ["ok"]
     assert len(server.requests) == 3
 

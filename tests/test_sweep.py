@@ -134,6 +134,9 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
         else:
             pytest.fail("the sweep reached no mid-run state in time")
     finally:
+        # Ray's workers live in the raylet's process group and outlive the driver for a moment: kill the processes
+        # holding a trial's lock first, so that the trial caught mid-run cannot finish after the check
+        _kill_lock_holders(out)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     killed_in = mid[0]
@@ -179,6 +182,14 @@ def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_e
     for name in NAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name
+
+
+def _kill_lock_holders(out: Path) -> None:
+    locks = {str(lock) for lock in out.glob("*/.lock")}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        with contextlib.suppress(OSError):
+            if any(os.readlink(f"/proc/{pid}/fd/{fd}") in locks for fd in os.listdir(f"/proc/{pid}/fd")):
+                os.kill(int(pid), signal.SIGKILL)
 
 
 def _holder_of(lock: Path, pids: list[int]) -> int | None:

@@ -179,3 +179,19 @@ def test_a_restored_disturbance_continues_its_paths_exactly():
         first.step(np.zeros(4, np.float32)), second.step(np.zeros(4, np.float32))
     np.testing.assert_array_equal(first.sim_state(), second.sim_state())
     np.testing.assert_array_equal(first.render(32), second.render(32))
+
+
+def test_the_vectorised_touching_check_answers_as_metaworlds_loop():
+    # sweep-into's reward asks it every step (soccer's too); its expert grasps the cube, so both answers occur
+    task = make_task("metaworld/sweep-into", seed=0)
+    env = task.env
+    answers = []
+    for _ in range(2):
+        obs = task.reset()
+        for _ in range(120):
+            obs = task.step(np.clip(task.expert_action(obs), -1, 1)).observation
+            for geom in (env._get_id_main_object(), env.data.geom("leftpad_geom").id, 0):
+                ours, metaworlds = env.touching_object(geom), type(env).touching_object(env, geom)
+                assert ours is bool(metaworlds)
+                answers.append(ours)
+    assert any(answers) and not all(answers)
