@@ -4,20 +4,34 @@ import csv
 import json
 import shutil
 
+import pytest
 import torch
 
 from corerl.config import apply_overrides, preset
 from corerl.preferences import PreferenceStore
 from corerl.trainer import Trainer
 
+pytestmark = pytest.mark.xdist_group("core")  # one worker runs this module, its module fixture once
+
 
 def _smoke(**kw):
     return apply_overrides(preset("smoke"), {"task": "metaworld/drawer-open", "method": "core", **kw})
 
 
-def test_core_run_folder_holds_programs_labels_curves_summary(tmp_path):
-    run = tmp_path / "core"
-    summary = Trainer(_smoke(), run).run()
+@pytest.fixture(scope="module")
+def core_run(tmp_path_factory):
+    """``(trainer, summary)`` of one offline CoRe smoke run (1,000 steps); its checkpoint at step 500 is kept beside
+    the run folder as ``at500.pt``, before the query session at 750 and the F_p search at 1000."""
+    folder = tmp_path_factory.mktemp("core") / "run"
+    trainer = Trainer(_smoke(), folder)
+    trainer.run(until=500)
+    shutil.copy(folder / "checkpoints" / "latest.pt", folder.parent / "at500.pt")
+    return trainer, trainer.run()
+
+
+def test_core_run_folder_holds_programs_labels_curves_summary(core_run):
+    trainer, summary = core_run
+    run = trainer.run_dir
     lines = [json.loads(x) for x in (run / "formal" / "search.jsonl").read_text().splitlines()]
     candidates = [x for x in lines if "status" in x]
     assert len(candidates) == 2 * 3  # 2 candidates x 3 searches (F_c, then F_p at 500 and 1000)
@@ -58,19 +72,14 @@ def test_ablations_store_only_their_components(tmp_path):
         assert summary["labels"] > 0
 
 
-def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_queries(tmp_path):
-    config = _smoke(steps=1500, checkpoint_every=1000)
-    full = Trainer(config, tmp_path / "full")
-    full.run(until=500)
-    saved = tmp_path / "at500.pt"
-    shutil.copy(full.run_dir / "checkpoints" / "latest.pt", saved)
-    full.run(until=1000)  # labels of the session at 750 and the F_p search at 1000 happen after that checkpoint
-    shutil.copytree(full.run_dir, tmp_path / "part")  # the folder of a run killed here, before the step-1000
-    shutil.copy(saved, tmp_path / "part" / "checkpoints" / "latest.pt")  # checkpoint was written
-    full.run()
+def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_queries(core_run, tmp_path):
+    full, _ = core_run
+    shutil.copytree(full.run_dir, tmp_path / "part", ignore=shutil.ignore_patterns("eval"))
+    # killed after the session at 750 and the F_p search at 1000 were stored, before the step-1000 checkpoint
+    shutil.copy(full.run_dir.parent / "at500.pt", tmp_path / "part" / "checkpoints" / "latest.pt")
     labelled_before = len(PreferenceStore(tmp_path / "part" / "preferences.sqlite"))
 
-    resumed = Trainer(config, tmp_path / "part", resume=True)
+    resumed = Trainer(full.config, tmp_path / "part", resume=True)
     assert resumed.step == 500
     teacher = resumed.modules["residual"].teacher
     asked = []
@@ -83,7 +92,7 @@ def test_killed_core_run_resumes_with_same_labels_program_and_no_repeated_querie
     def labels(run):
         return [(p.query_id, pref.y) for p, pref in PreferenceStore(run / "preferences.sqlite").items()]
 
-    assert labels(tmp_path / "full") == labels(tmp_path / "part")
+    assert labels(full.run_dir) == labels(tmp_path / "part")
     assert full.modules["formal"].search.best.id == resumed.modules["formal"].search.best.id
     for a, b in zip(full.sac.actor.parameters(), resumed.sac.actor.parameters(), strict=True):
         assert torch.equal(a, b)

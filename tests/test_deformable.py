@@ -126,11 +126,11 @@ def test_env_dense_trains_on_the_rope(tmp_path):
     run = tmp_path / "rope"
     code = main(
         ["train", "--preset", "rope-water", "--task", "deformable/straighten-rope", "--method", "env-dense",
-         "--steps", "600", "--random-steps", "200", "--eval-every", "600", "--eval-episodes", "1",
-         "--sac.batch-size", "64", "--no-video", "--no-tensorboard", "--no-progress-bar", "--out", str(run)]
+         "--steps", "400", "--random-steps", "200", "--eval-every", "400", "--eval-episodes", "1",
+         "--sac.batch-size", "64", "--sac.hidden-units", "64", "--torch-threads", "1", "--no-video", "--no-tensorboard", "--no-progress-bar", "--out", str(run)]
     )  # fmt: skip
     summary = json.loads((run / "summary.json").read_text())
-    assert code == 0 and summary["steps"] == 600 and summary["metric"] == "return"
+    assert code == 0 and summary["steps"] == 400 and summary["metric"] == "return"
     # replay the final evaluation from the checkpoint written right after it: the same policy on a fresh eval env,
     # each step's reward recomputed from the rope's end-to-end distance (capped at 1.1 rope lengths)
     import torch
