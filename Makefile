@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/corerl train --preset quick --task metaworld/drawer-open --method core
+	$(VENV)/bin/corerl train --preset quick --task metaworld/button-press --method core --steps 15000 --eval-every 2500
 
 test: $(STAMP)
 	$(PY) -m pytest -m "not slow and not browser" -q -n 2 --dist loadgroup

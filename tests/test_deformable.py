@@ -127,7 +127,8 @@ def test_env_dense_trains_on_the_rope(tmp_path):
     code = main(
         ["train", "--preset", "rope-water", "--task", "deformable/straighten-rope", "--method", "env-dense",
          "--steps", "400", "--random-steps", "200", "--eval-every", "400", "--eval-episodes", "1",
-         "--sac.batch-size", "64", "--sac.hidden-units", "64", "--torch-threads", "1", "--no-video", "--no-tensorboard", "--no-progress-bar", "--out", str(run)]
+         "--sac.batch-size", "64", "--sac.hidden-units", "64", "--torch-threads", "1",
+         "--no-video", "--no-tensorboard", "--no-progress-bar", "--out", str(run)]
     )  # fmt: skip
     summary = json.loads((run / "summary.json").read_text())
     assert code == 0 and summary["steps"] == 400 and summary["metric"] == "return"

@@ -206,11 +206,11 @@ class RayEngine:
             )
         self.slots = min(fits, max_concurrent) if max_concurrent else fits
         self._remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(run_trial)
-        self._running: set = set()
+        self._running: dict = {}  # handle -> its trial's folder
 
     def submit(self, run_dir: str, config_json: str):
         handle = self._remote.remote(run_dir, config_json)
-        self._running.add(handle)
+        self._running[handle] = run_dir
         return handle
 
     def wait(self, handles: list, timeout: float) -> list:
@@ -218,7 +218,7 @@ class RayEngine:
         return done
 
     def result(self, handle) -> dict:
-        self._running.discard(handle)
+        self._running.pop(handle, None)
         try:
             return self._ray.get(handle)
         except Exception as err:  # the worker died (killed, out of memory), or the node was lost
@@ -229,6 +229,24 @@ class RayEngine:
         if interrupted and running:  # KeyboardInterrupt in each running task: it unwinds and releases its lock
             for handle in running:
                 self._ray.cancel(handle)
-            self._ray.wait(running, num_returns=len(running), timeout=STOP_GRACE_S)
+            # a cancelled task counts as finished at once, while its worker may still be unwinding: wait for the
+            # trial's lock instead, so that shutting Ray down cannot cut a trial's last writes
+            deadline = time.monotonic() + STOP_GRACE_S
+            for folder in self._running.values():
+                while not _lock_free(Path(folder)) and time.monotonic() < deadline:
+                    time.sleep(0.1)
         self._running.clear()
         self._ray.shutdown()
+
+
+def _lock_free(folder: Path) -> bool:
+    """True when no process holds the trial lock of ``folder`` (a trial that never started has none)."""
+    try:
+        with (folder / ".lock").open("a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    except FileNotFoundError:
+        return True
+    except BlockingIOError:
+        return False
+    return True
