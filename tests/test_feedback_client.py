@@ -1,6 +1,7 @@
 """The LLM/VLM client over real HTTP against a fake OpenAI-compatible server on loopback."""
 
 import json
+import threading
 import time
 
 import numpy as np
@@ -117,7 +118,8 @@ def test_budget_cap_holds_under_16_concurrent_requests(server, tmp_path):
     client = make_client(server, tmp_path, max_tokens=1000, concurrency=16, cache="off")
     per_request = ((len("q00") // 2 + 16) * 1.0 + 1000 * 2.0) / 1e6
     client.budget.cap = 5.5 * per_request
-    server.responder = lambda body: (time.sleep(0.2), "ok")[1]
+    together = threading.Barrier(5, timeout=20)  # each answer waits for 5 requests in flight: load cannot serialise
+    server.responder = lambda body: (together.wait(), "ok")[1]
     results = client.complete_many([ask(f"q{i:02d}") for i in range(16)])
     sent = [r for r in results if not isinstance(r, Exception)]
     refused = [r for r in results if isinstance(r, BudgetExceeded)]
@@ -129,7 +131,8 @@ def test_budget_cap_holds_under_16_concurrent_requests(server, tmp_path):
 
 def test_concurrency_limit(server, tmp_path):
     client = make_client(server, tmp_path, concurrency=3, cache="off")
-    server.responder = lambda body: (time.sleep(0.15), "ok")[1]
+    together = threading.Barrier(3, timeout=20)  # answers come in rounds of 3 requests in flight
+    server.responder = lambda body: (together.wait(), "ok")[1]
     client.complete_many([ask(str(i)) for i in range(9)])
     assert server.max_in_flight == 3
 
