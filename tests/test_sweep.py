@@ -189,11 +189,12 @@ def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_e
 
 
 def _kill_lock_holders(out: Path) -> None:
-    locks = {str(lock) for lock in out.glob("*/.lock")}
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        with contextlib.suppress(OSError):
-            if any(os.readlink(f"/proc/{pid}/fd/{fd}") in locks for fd in os.listdir(f"/proc/{pid}/fd")):
-                os.kill(int(pid), signal.SIGKILL)
+    pids = [int(pid) for pid in os.listdir("/proc") if pid.isdigit()]
+    for lock in out.glob("*/.lock"):
+        while (pid := _holder_of(lock, pids)) is not None:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+            pids.remove(pid)
 
 
 def _holder_of(lock: Path, pids: list[int]) -> int | None:
