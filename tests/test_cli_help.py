@@ -82,7 +82,7 @@ def test_help_lists_the_choices_and_describes_the_presets(capsys):
 def test_help_is_short_and_fits_the_terminal(monkeypatch, capsys):
     monkeypatch.setenv("COLUMNS", "80")
     lines = _help_of(capsys).splitlines()
-    assert len(lines) < 560
+    assert len(lines) < 580  # every config field of every section, each named once
     assert max(map(len, lines)) <= 80
     n_flags = sum(not dataclasses.is_dataclass(s.kind) for s in field_specs(TrainConfig).values())
     assert n_flags > 10

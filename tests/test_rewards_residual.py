@@ -193,3 +193,135 @@ def test_importance_temperature_is_a_validated_rrm_flag():
     assert ResidualConfig().importance_temperature == 1.0
     with pytest.raises(ConfigError, match="--rrm.importance-temperature must be > 0"):
         apply_overrides(ResidualConfig(), {"importance_temperature": 0.0}, "rrm.")
+
+
+# --- the reward learner's regularisers (issue 18, item 6): augmentation, weight decay, label smoothing ---
+
+
+def test_random_shift_is_pad_replicate_then_crop_at_offsets_within_pad():
+    from corerl.rewards.residual import random_shift
+
+    h, w = 6, 5
+    code = (np.arange(h)[:, None] * 10 + np.arange(w)[None, :]).astype(np.uint8)  # every pixel its own value
+    frames = np.repeat(np.repeat(code[None, :, :, None], 3, axis=-1), 40, axis=0)  # [40, H, W, 3]
+    out = random_shift(torch.as_tensor(frames), 2, np.random.default_rng(0)).numpy()
+    assert out.shape == frames.shape and out.dtype == np.uint8
+    padded = np.pad(code, 2, mode="edge")
+    crops = {(dy, dx): padded[2 + dy : 2 + dy + h, 2 + dx : 2 + dx + w] for dy in range(-2, 3) for dx in range(-2, 3)}
+    seen = set()
+    for frame in out:
+        assert (frame[..., 0] == frame[..., 2]).all()  # channels move together
+        match = [k for k, crop in crops.items() if np.array_equal(frame[..., 0], crop)]
+        assert len(match) == 1, "each output is one pad-and-crop of its frame"
+        seen.add(match[0])
+    assert len(seen) >= 10  # 40 draws over 25 offsets: the offsets vary
+    same = torch.as_tensor(frames)
+    assert random_shift(same, 0, np.random.default_rng(0)) is same
+
+
+def test_label_smoothing_target_by_hand():
+    rewards = torch.tensor([[[[0.1, 0.2], [0.5, 0.6]]]])  # sums 0.3 and 1.1
+    w, has_w = torch.zeros(1, 1, 2, 2), torch.zeros(1, 1)
+    p1 = 1 / (1 + math.exp(0.3 - 1.1))
+    for eps in (0.0, 0.1, 0.4):
+        _, ce, acc = preference_loss(rewards, torch.tensor([[1.0]]), w, has_w, 5.0, label_smoothing=eps)
+        expected = -((1 - eps / 2) * math.log(p1) + (eps / 2) * math.log(1 - p1))
+        assert ce.item() == pytest.approx(expected, rel=1e-6)
+        assert acc.item() == 1.0
+
+
+def _regulariser_items(count: int = 12):
+    rng = np.random.default_rng(1)
+    items = []
+    for i in range(count):
+        a, b = rng.uniform(0, 1, 2)
+        pref = _scored(float(b > a), rng.uniform(0, 1, 3), rng.uniform(0, 1, 3))
+        items.append((SegmentPair(_segment(a), _segment(b), str(i)), pref))
+    return items
+
+
+def test_regularisers_off_train_bit_for_bit_as_the_paper_and_each_one_changes_training():
+    items = _regulariser_items()
+    base = dict(members=2, frame_size=48, batch_size=4, max_epochs=2, seed=3)
+    off = dict(augment_shift=0, weight_decay=0.0, label_smoothing=0.0)
+    paper, explicit = ResidualRewardModel(**base), ResidualRewardModel(**base, **off)
+    assert paper.train(items) == explicit.train(items)
+    for a, b in zip(paper.net.state_dict().values(), explicit.net.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    assert type(paper.optim) is torch.optim.Adam
+    for extra in ({"augment_shift": 2}, {"weight_decay": 0.1}, {"label_smoothing": 0.2}):
+        other = ResidualRewardModel(**base, **extra)
+        other.train(items)
+        pairs = zip(paper.net.state_dict().values(), other.net.state_dict().values(), strict=True)
+        assert any(not torch.equal(a, b) for a, b in pairs), extra
+    decayed = ResidualRewardModel(**base, weight_decay=0.1)
+    assert type(decayed.optim) is torch.optim.AdamW and decayed.optim.param_groups[0]["weight_decay"] == 0.1
+    with pytest.raises(ValueError):
+        ResidualRewardModel(**base, augment_shift=-1)
+
+
+def test_weight_decay_shrinks_the_weights():
+    model = ResidualRewardModel(members=1, frame_size=48, lr=1e-3, weight_decay=0.5)
+    before = [p.detach().clone() for p in model.net.parameters()]
+    for p in model.net.parameters():
+        p.grad = torch.zeros_like(p)
+    model.optim.step()  # no gradient: only the decoupled decay acts, p <- p (1 - lr wd)
+    for old, p in zip(before, model.net.parameters(), strict=True):
+        torch.testing.assert_close(p.detach(), old * (1 - 1e-3 * 0.5))
+    items = _regulariser_items(24)
+    base = dict(members=1, frame_size=48, batch_size=8, max_epochs=20, seed=0, lr=1e-3)
+    norms = []
+    for wd in (0.0, 10.0):
+        trained = ResidualRewardModel(**base, weight_decay=wd)
+        trained.train(items)
+        norms.append(sum(float(p.norm() ** 2) for p in trained.net.parameters()))
+    assert norms[1] < 0.95 * norms[0]
+
+
+def test_augmented_training_resumes_exactly_from_the_state_dict():
+    items = _regulariser_items()
+    base = dict(members=2, frame_size=48, batch_size=4, max_epochs=2, seed=5, augment_shift=3)
+    straight = ResidualRewardModel(**base)
+    straight.train(items)
+    straight.train(items)
+    first = ResidualRewardModel(**base)
+    first.train(items)
+    state = first.state_dict()
+    resumed = ResidualRewardModel(**{**base, "seed": 99})
+    resumed.load_state_dict(state)
+    resumed.train(items)
+    for a, b in zip(straight.net.state_dict().values(), resumed.net.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_regulariser_flags_reach_the_config_and_are_validated():
+    from corerl.cli import resolve_train_config
+    from corerl.cli_parser import build_parser
+    from corerl.config import ResidualConfig, apply_overrides
+    from corerl.errors import ConfigError
+
+    argv = ["train", "--rrm.augment-shift", "2", "--rrm.weight-decay", "0.01", "--rrm.label-smoothing", "0.1"]
+    rrm = resolve_train_config(build_parser().parse_args(argv))[0].rrm
+    assert (rrm.augment_shift, rrm.weight_decay, rrm.label_smoothing) == (2, 0.01, 0.1)
+    assert (ResidualConfig().augment_shift, ResidualConfig().weight_decay, ResidualConfig().label_smoothing) == (
+        0,
+        0.0,
+        0.0,
+    )
+    with pytest.raises(ConfigError, match="--rrm.label-smoothing"):
+        apply_overrides(ResidualConfig(), {"label_smoothing": 1.5}, "rrm.")
+
+
+def test_rating_model_takes_the_shift_and_the_decay():
+    from corerl.rewards.rating import RatingRewardModel
+
+    items = [(_segment(b), int(b > 0.5)) for b in np.linspace(0.05, 0.95, 16)]
+    base = dict(members=2, frame_size=48, batch_size=4, max_epochs=2, seed=2)
+    plain, shifted = RatingRewardModel(**base), RatingRewardModel(**base, augment_shift=2)
+    decayed = RatingRewardModel(**base, weight_decay=0.1)
+    for model in (plain, shifted, decayed):
+        model.train(items)
+    assert type(decayed.optim) is torch.optim.AdamW
+    for other in (shifted, decayed):
+        pairs = zip(plain.net.state_dict().values(), other.net.state_dict().values(), strict=True)
+        assert any(not torch.equal(a, b) for a, b in pairs)

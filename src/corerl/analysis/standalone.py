@@ -187,6 +187,9 @@ def run_rrm(
             "cpu",
             seed,
             importance_temperature=tau,
+            augment_shift=residual_config.augment_shift,
+            weight_decay=residual_config.weight_decay,
+            label_smoothing=residual_config.label_smoothing,
         )
         session = residual_config.queries_per_session or max(len(items), 1)
         stats = {"pairs": 0}

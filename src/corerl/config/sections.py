@@ -270,6 +270,12 @@ class ResidualConfig:
     """Epochs over the labels per session at most."""
     early_stop_accuracy: Share = 0.97
     """Stop a session's training once every member reaches this training accuracy (PEBBLE)."""
+    augment_shift: Natural = 0
+    """Random shift (DrQ) of each training frame by up to this many pixels, edges repeated (0 = the paper)."""
+    weight_decay: NonNegative = 0.0
+    """AdamW's decoupled weight decay of the reward models (0 = Adam, the paper)."""
+    label_smoothing: Share = 0.0
+    """eps: the CE's preference target is (1 - eps) y + eps / 2 (0 = the paper; ratings ignore it)."""
     clip: Positive = 0.5
     """The residual reward is clipped to [-clip, clip] (paper: 0.5)."""
 

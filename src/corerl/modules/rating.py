@@ -45,6 +45,8 @@ class RatingRewardModule(RewardModule):
             batch_size=cfg.batch_size,
             max_epochs=cfg.max_epochs,
             early_stop_accuracy=cfg.early_stop_accuracy,
+            augment_shift=cfg.augment_shift,
+            weight_decay=cfg.weight_decay,
             device=ctx.device,
             seed=ctx.info.seed + 41,
             input_dim=ctx.spec.observation_dim + ctx.spec.action_dim,

@@ -67,6 +67,9 @@ class ResidualRewardModule(RewardModule):
                 input_dim=ctx.spec.observation_dim + ctx.spec.action_dim,
                 label_filter=label_filter,
                 importance_temperature=cfg.importance_temperature,
+                augment_shift=cfg.augment_shift,
+                weight_decay=cfg.weight_decay,
+                label_smoothing=cfg.label_smoothing,
             )
         self.sessions, self.failed = 0, 0
         self.collected = 0  # labels this run's sessions obtained (new or found in the store): the budget's count

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from corerl.rewards.residual import ResidualRewardModel, segment_inputs
+from corerl.rewards.residual import ResidualRewardModel, random_shift, segment_inputs
 from corerl.types import Segment
 
 
@@ -126,7 +126,7 @@ class RatingRewardModel(ResidualRewardModel):
             for j in range(min(len(p) for p in plans)):
                 size = min(len(p[j]) for p in plans)
                 idx = torch.as_tensor(np.stack([p[j][:size] for p in plans]), device=self.device)  # [E, b]
-                rewards = self.net(inputs[idx])  # [E, b]
+                rewards = self.net(random_shift(inputs[idx], self.augment_shift, self.rng))  # [E, b]
                 loss, acc = rating_loss(rewards, labels[idx], self.classes, self.temperature, weights, self.loss)
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()

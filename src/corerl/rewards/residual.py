@@ -138,6 +138,21 @@ def segment_inputs(segment, architecture: str) -> np.ndarray | None:
     return segment.frames
 
 
+def random_shift(frames: torch.Tensor, pad: int, rng: np.random.Generator) -> torch.Tensor:
+    """DrQ's random shift: each frame ``[..., H, W, C]`` moves by up to ``pad`` pixels in each direction, its edge
+    pixels repeated (as pad-replicate-then-crop); the offsets come from ``rng``. ``pad = 0`` returns ``frames``."""
+    if pad == 0:
+        return frames
+    *lead, h, w, c = frames.shape
+    flat = frames.reshape(-1, h, w, c)
+    n = flat.shape[0]
+    dy, dx = (torch.as_tensor(rng.integers(-pad, pad + 1, n), device=frames.device) for _ in range(2))
+    rows = (torch.arange(h, device=frames.device)[None, :] + dy[:, None]).clamp_(0, h - 1)  # [N, H]
+    cols = (torch.arange(w, device=frames.device)[None, :] + dx[:, None]).clamp_(0, w - 1)  # [N, W]
+    out = flat[torch.arange(n, device=frames.device)[:, None, None], rows[:, :, None], cols[:, None, :]]
+    return out.reshape(*lead, h, w, c)
+
+
 def preference_loss(
     rewards: torch.Tensor,
     y: torch.Tensor,
@@ -145,6 +160,7 @@ def preference_loss(
     has_w: torch.Tensor,
     kl_weight: float,
     temperature: float = 1.0,
+    label_smoothing: float = 0.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """CE + alpha * KL for a batch.
 
@@ -155,12 +171,14 @@ def preference_loss(
         has_w: ``[E, B]`` whether the pair has weights.
         kl_weight: alpha.
         temperature: tau: the KL term is KL(W || softmax(R / tau)) (1 = the paper; the CE is unchanged).
+        label_smoothing: eps: the CE's target is (1 - eps) y + eps / 2 (0 = the paper; accuracy uses y).
 
     Returns:
         (total loss summed over members, CE per member [E], accuracy per member [E]).
     """
     returns = rewards.sum(-1)  # [E, B, 2]
-    ce = F.cross_entropy(returns.flatten(0, 1), y.flatten().long(), reduction="none").view_as(y)
+    smoothing = {"label_smoothing": label_smoothing} if label_smoothing else {}
+    ce = F.cross_entropy(returns.flatten(0, 1), y.flatten().long(), reduction="none", **smoothing).view_as(y)
     log_q = F.log_softmax(rewards if temperature == 1.0 else rewards / temperature, dim=-1)
     kl = (torch.xlogy(w, w) - w * log_q).sum(-1).sum(-1)  # [E, B], KL(W || softmax R) of both sides
     kl = kl * has_w
@@ -189,6 +207,10 @@ class ResidualRewardModel:
         input_dim: Observation + action size (``mlp`` only).
         label_filter: Optional ``fn(p_second [P], y [P]) -> (kept indices, labels)`` applied before each update
             (PrefVLM's RIME filter); ``p_second`` is the ensemble's probability that sigma^1 is preferred.
+        augment_shift: Random shift of every training frame by up to this many pixels (0 = off, the paper);
+            image architectures only.
+        weight_decay: AdamW's decoupled weight decay (0 = Adam, the paper).
+        label_smoothing: eps of the preference CE (0 = the paper).
     """
 
     def __init__(
@@ -206,9 +228,17 @@ class ResidualRewardModel:
         input_dim: int | None = None,
         label_filter=None,
         importance_temperature: float = 1.0,
+        augment_shift: int = 0,
+        weight_decay: float = 0.0,
+        label_smoothing: float = 0.0,
     ) -> None:
         if not importance_temperature > 0:
             raise ValueError(f"importance_temperature must be > 0, got {importance_temperature}")
+        if augment_shift < 0 or weight_decay < 0 or not 0 <= label_smoothing <= 1:
+            raise ValueError(
+                f"need augment_shift >= 0, weight_decay >= 0 and 0 <= label_smoothing <= 1, got {augment_shift}, "
+                f"{weight_decay}, {label_smoothing}"
+            )
         torch.manual_seed(seed)
         self.device = torch.device(device)
         self.architecture = architecture
@@ -228,7 +258,12 @@ class ResidualRewardModel:
         self.batch_size = batch_size
         self.max_epochs = max_epochs
         self.early_stop_accuracy = early_stop_accuracy
-        self.optim = torch.optim.Adam(self.net.parameters(), lr=lr)
+        self.augment_shift = augment_shift if architecture != "mlp" else 0
+        self.label_smoothing = label_smoothing
+        if weight_decay > 0:
+            self.optim = torch.optim.AdamW(self.net.parameters(), lr=lr, weight_decay=weight_decay)
+        else:
+            self.optim = torch.optim.Adam(self.net.parameters(), lr=lr)
         self.rng = np.random.default_rng(seed)
         self.updates = 0
 
@@ -271,12 +306,13 @@ class ResidualRewardModel:
             ce_sum, acc_sum, steps = torch.zeros(e), torch.zeros(e), 0
             for start in range(0, count, b):
                 idx = orders[:, start : start + b]  # [E, b] every member its own pairs
-                batch = frames[idx]  # [E, b, 2, L, H, W, 3]
+                batch = random_shift(frames[idx], self.augment_shift, self.rng)  # [E, b, 2, L, H, W, 3]
                 eb = batch.shape[1]
                 rewards = self.net(batch.reshape(e, eb * 2 * length, *batch.shape[4:])).view(e, eb, 2, length)
                 loss, ce, acc = preference_loss(
-                    rewards, y[idx], w[idx], has_w[idx], self.kl_weight, self.importance_temperature
-                )
+                    rewards, y[idx], w[idx], has_w[idx], self.kl_weight, self.importance_temperature,
+                    self.label_smoothing,
+                )  # fmt: skip
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optim.step()
