@@ -40,6 +40,7 @@ def test_rrm_prints_rho_per_alpha(short_episodes, capsys):
     out = capsys.readouterr().out
     assert "alpha 5:" in out and "alpha 0:" in out
     assert out.count("after 2 training sessions") == 2  # 40 labels, a session of 20 each, as in a run
+    assert "reward learner: 48 px frames, --rrm.max-epochs 1\n" in out  # only what differs from the defaults
 
 
 def test_report_renders_table_and_png(tmp_path, capsys):
@@ -63,6 +64,7 @@ def test_rrm_grid_prints_one_row_per_alpha_and_tau(short_episodes, capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "| α | τ | ρ (mean ± std) | n | train accuracy |" in out and "seeds 0,1" in out
+    assert "reward learner: 48 px frames, --rrm.members 1, --rrm.max-epochs 1\n" in out
     rows = re.findall(
         r"^\| (\S+) \| (\S+) \| (-?\d\.\d{3}) ± (\d\.\d{3}) \| (\d+) \| (\d\.\d{3}) ± \d\.\d{3} \|$", out, re.M
     )
@@ -82,3 +84,15 @@ def test_bad_temperatures_are_one_clear_error_before_any_work(bad, monkeypatch, 
     assert main(["rrm", "--seeds", "0,x"]) == 2 and "--seeds" in capsys.readouterr().err
     assert main(["rrm", "--rrm.importance-temperature", "0"]) == 2
     assert "--rrm.importance-temperature must be > 0" in capsys.readouterr().err
+
+
+def test_rrm_names_the_reward_learner_settings_that_differ_from_the_defaults():
+    from corerl.cli import _residual_settings
+    from corerl.config import ResidualConfig
+
+    paper = "reward learner: 48 px frames, the default settings (the paper's)"
+    assert _residual_settings(ResidualConfig(), 48) == paper
+    changed = ResidualConfig(augment_shift=2, label_smoothing=0.1, importance_temperature=0.1)
+    assert _residual_settings(changed, 84) == (
+        "reward learner: 84 px frames, --rrm.augment-shift 2, --rrm.label-smoothing 0.1"
+    )  # tau is a column of the table

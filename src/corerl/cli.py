@@ -108,6 +108,7 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
             f"seeds {','.join(map(str, seeds))}; Spearman rho with true progress along held-out successful expert "
             f"trajectories ({span(grid['test_trajectories'])} per seed), mean ± std over seeds"
         )
+        print(_residual_settings(residual, args.frame_size))
         print(rrm_grid_table(grid["rows"]))
         return
     result = run_rrm(
@@ -123,7 +124,23 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
             f"trajectories {r['spearman']:.3f} "
             f"(train accuracy {r.get('accuracy', float('nan')):.3f} after {r['sessions']} training sessions)"
         )
+    print(_residual_settings(residual, args.frame_size))
     print("paper (Fig. 6, real VLM): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
+
+
+def _residual_settings(residual: ResidualConfig, frame_size: int) -> str:
+    """One line naming the reward learner's settings that differ from the defaults (the table gives tau)."""
+    from dataclasses import asdict
+
+    default = asdict(ResidualConfig())
+    changed = [
+        f"--rrm.{k.replace('_', '-')} {v:g}" if isinstance(v, float) else f"--rrm.{k.replace('_', '-')} {v}"
+        for k, v in asdict(residual).items()
+        if v != default[k] and k != "importance_temperature"
+    ]
+    return f"reward learner: {frame_size} px frames, " + (
+        ", ".join(changed) if changed else "the default settings (the paper's)"
+    )
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
