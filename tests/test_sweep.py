@@ -101,6 +101,8 @@ def test_a_smoke_sweep_under_local_ray_finishes_and_a_rerun_does_no_work(referen
     manifest = json.loads((reference_sweep / "sweep.json").read_text())
     assert [t["name"] for t in manifest["trials"]] == NAMES
     assert manifest["invocations"][0]["engine"]["engine"] == "ray" and manifest["invocations"][0]["corerl_version"]
+    machine = manifest["invocations"][0]["machine"]
+    assert isinstance(machine["amx"], bool) and machine["cpus"] == os.cpu_count()
     for name in NAMES:
         config = json.loads((reference_sweep / name / "config.json").read_text())
         assert config["torch_threads"] == 1 and config["progress_bar"] is False
@@ -390,3 +392,20 @@ def test_iqm_and_its_stratified_bootstrap_interval():
     for n in range(1, 13):  # the vectorised IQM of the bootstrap is scipy's trimmed mean, row by row
         rows = rng.normal(size=(5, n))
         assert _iqm_rows(rows) == pytest.approx([trim_mean(r, 0.25) for r in rows])
+
+
+def test_the_manifest_names_the_cpu_model_from_cpuinfo_or_platform(tmp_path, monkeypatch):
+    from corerl.sweep import runner
+
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Test CPU @ 9.99GHz\nflags\t: fpu\n")
+    real_open = open
+
+    def fake_open(path, *args, **kwargs):
+        return real_open(info if path == "/proc/cpuinfo" else path, *args, **kwargs)
+
+    monkeypatch.setattr("builtins.open", fake_open)
+    assert runner.cpu_model() == "Test CPU @ 9.99GHz"
+    monkeypatch.setattr("builtins.open", lambda *a, **k: (_ for _ in ()).throw(OSError("no cpuinfo")))
+    monkeypatch.setattr(runner.platform, "processor", lambda: "")
+    assert runner.cpu_model() == "unknown"

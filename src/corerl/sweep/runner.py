@@ -55,11 +55,27 @@ def _last_step(folder: Path) -> int:
         return 0
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere), so that hours can be compared."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 def _machine() -> dict:
     import torch
 
+    from corerl.rl.sac import cpu_has_amx
+
     return {
         "host": socket.gethostname(),
+        "cpu": cpu_model(),
+        "amx": cpu_has_amx(),
         "cpus": os.cpu_count(),
         "platform": platform.platform(),
         "python": platform.python_version(),
