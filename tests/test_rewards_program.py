@@ -500,3 +500,10 @@ def test_a_500k_row_relabel_of_an_ordinary_program_fits_the_default_budget():
     ref, _ = loop_reference(GOOD, obs[:2000], act[:2000], target[:2000])
     np.testing.assert_allclose(total[:2000], ref, rtol=1e-9, atol=1e-12)
     program.close()
+
+
+def test_bench_relabel_runs_below_its_loop_sample():
+    from corerl.bench import bench_relabel
+
+    result = bench_relabel(transitions=300, loop_sample=20_000)  # the loop times only the transitions there are
+    assert result["transitions"] == 300 and result["mode"] == "vector" and result["speedup"] > 0

@@ -409,3 +409,13 @@ def test_the_manifest_names_the_cpu_model_from_cpuinfo_or_platform(tmp_path, mon
     monkeypatch.setattr("builtins.open", lambda *a, **k: (_ for _ in ()).throw(OSError("no cpuinfo")))
     monkeypatch.setattr(runner.platform, "processor", lambda: "")
     assert runner.cpu_model() == "unknown"
+
+
+def test_bench_sac_names_the_machine_it_measured_on():
+    from corerl.bench_sac import format_sac
+    from corerl.sweep.runner import machine_info
+
+    machine = machine_info()
+    result = {"task": "metaworld/drawer-open", "timed_steps": 10, "random_steps": 1, "warmup_steps": 1, "rows": []}
+    text = format_sac({**result, "differences": [], "machine": machine | {"cpu": "Test CPU", "amx": False}})
+    assert text.splitlines()[-1] == f"machine: Test CPU, {os.cpu_count()} cores, AMX no, torch {machine['torch']}"

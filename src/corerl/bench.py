@@ -47,6 +47,7 @@ def bench_relabel(transitions: int = 500_000, loop_sample: int = 20_000) -> dict
     scope: dict = {"np": np}
     exec(TYPICAL_PROGRAM, scope)  # trusted benchmark code: the baseline loop runs in-process, without IPC
     fn = scope["reward_function"]
+    loop_sample = min(loop_sample, transitions)
     o, a = obs[:loop_sample].astype(np.float64), act[:loop_sample].astype(np.float64)
     start = time.perf_counter()
     ref = np.array([fn(o[i], a[i], o[i, 36:39])[0] for i in range(loop_sample)])

@@ -175,6 +175,9 @@ def format_sac(result: dict) -> str:
             f"{r.get('vs_sbx', '-')!s:>6s} {r.get('vs_sb3', '-')!s:>6s}  {note}"
         )
     lines += [f"difference: {d}" for d in result["differences"]]
+    if "machine" in result:
+        m = result["machine"]
+        lines.append(f"machine: {m['cpu']}, {m['cpus']} cores, AMX {'yes' if m['amx'] else 'no'}, torch {m['torch']}")
     return "\n".join(lines)
 
 

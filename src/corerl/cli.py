@@ -144,9 +144,8 @@ def _residual_settings(residual: ResidualConfig, frame_size: int) -> str:
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
-    import platform
-
     from corerl import bench
+    from corerl.sweep.runner import machine_info
 
     task = {"task": args.task} if args.task else {}
     steps = {"steps": args.steps} if args.steps else {}
@@ -155,6 +154,7 @@ def _cmd_bench(args: argparse.Namespace) -> None:
 
         threads = (args.threads,) if args.threads else (1, 2)
         result = bench_sac(**task, **steps, threads=threads)
+        result["machine"] = machine_info()
         print(json_rows(result) if args.json else format_sac(result))
         return
     result = {
@@ -168,9 +168,7 @@ def _cmd_bench(args: argparse.Namespace) -> None:
             **task, **steps, seed=args.seed, eval_every=args.eval_every, out=args.out
         ),
     }[args.what]()
-    import os
-
-    result["machine"] = f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}"
+    result["machine"] = machine_info()
     print(json.dumps(result, indent=2))
 
 

@@ -67,7 +67,8 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def _machine() -> dict:
+def machine_info() -> dict:
+    """The machine that ran a command (sweep manifests, ``corerl bench``): host, CPU model, AMX, cores, versions."""
     import torch
 
     from corerl.rl.sac import cpu_has_amx
@@ -96,7 +97,7 @@ def _write_manifest(out: Path, grid: Grid, plan: list[Trial], command: str, reso
             "command": command,
             "engine": resources.__dict__,
             "corerl_version": __version__,
-            "machine": _machine(),
+            "machine": machine_info(),
         }
     )
     tmp = path.with_suffix(".tmp")
