@@ -395,7 +395,7 @@ def test_iqm_and_its_stratified_bootstrap_interval():
 
 
 def test_the_manifest_names_the_cpu_model_from_cpuinfo_or_platform(tmp_path, monkeypatch):
-    from corerl.sweep import runner
+    from corerl import machine as runner
 
     info = tmp_path / "cpuinfo"
     info.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Test CPU @ 9.99GHz\nflags\t: fpu\n")
@@ -413,7 +413,7 @@ def test_the_manifest_names_the_cpu_model_from_cpuinfo_or_platform(tmp_path, mon
 
 def test_bench_sac_names_the_machine_it_measured_on():
     from corerl.bench_sac import format_sac
-    from corerl.sweep.runner import machine_info
+    from corerl.machine import machine_info
 
     machine = machine_info()
     result = {"task": "metaworld/drawer-open", "timed_steps": 10, "random_steps": 1, "warmup_steps": 1, "rows": []}

@@ -114,7 +114,7 @@ def bench_sac(task: str = "metaworld/sweep-into", steps: int = 2_000, threads: t
     same run), corerl bfloat16 where the CPU has AMX tiles, SB3 and SBX (optional ``bench`` extras; a missing one
     is a row that says so).
     """
-    from corerl.rl.sac import cpu_has_amx
+    from corerl.machine import cpu_has_amx
 
     rows: list[dict] = []
     for n in threads:

@@ -145,7 +145,7 @@ def _residual_settings(residual: ResidualConfig, frame_size: int) -> str:
 
 def _cmd_bench(args: argparse.Namespace) -> None:
     from corerl import bench
-    from corerl.sweep.runner import machine_info
+    from corerl.machine import machine_info
 
     task = {"task": args.task} if args.task else {}
     steps = {"steps": args.steps} if args.steps else {}

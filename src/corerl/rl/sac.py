@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import functools
 
 import torch
 
 from corerl.config import SACConfig
+from corerl.machine import cpu_has_amx
 from corerl.rl.buffer import Batch
 from corerl.rl.fused import FusedUpdate, adam_step
 from corerl.rl.networks import TanhGaussianActor, TwinCritic
@@ -19,16 +19,6 @@ def _adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), fused=True)
     except (RuntimeError, TypeError):  # fused kernels missing for this device/build
         return torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), foreach=True)
-
-
-@functools.cache
-def cpu_has_amx() -> bool:
-    """Whether this CPU has AMX bf16 tiles (oneDNN then runs bf16 matmuls ~5x faster than float32)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            return any(line.startswith("flags") and " amx_bf16" in line for line in f)
-    except OSError:
-        return False
 
 
 def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -14,6 +12,7 @@ from pathlib import Path
 
 from corerl.config import to_json
 from corerl.errors import ConfigError
+from corerl.machine import machine_info
 from corerl.sweep.engines import FAILED, Engine, LocalEngine, RayEngine, interrupt_on_sigterm
 from corerl.sweep.grid import Grid, Trial, check_existing, trials
 
@@ -53,35 +52,6 @@ def _last_step(folder: Path) -> int:
         return int(lines[-1].split(",", 1)[0]) if len(lines) > 1 else 0
     except ValueError:
         return 0
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere), so that hours can be compared."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def machine_info() -> dict:
-    """The machine that ran a command (sweep manifests, ``corerl bench``): host, CPU model, AMX, cores, versions."""
-    import torch
-
-    from corerl.rl.sac import cpu_has_amx
-
-    return {
-        "host": socket.gethostname(),
-        "cpu": cpu_model(),
-        "amx": cpu_has_amx(),
-        "cpus": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-    }
 
 
 def _write_manifest(out: Path, grid: Grid, plan: list[Trial], command: str, resources: Resources) -> None:

@@ -1,0 +1,46 @@
+"""The machine a command runs on: what sweep manifests and ``corerl bench`` record, and the AMX probe."""
+
+from __future__ import annotations
+
+import functools
+import os
+import platform
+import socket
+
+
+def _cpuinfo_line(prefix: str) -> str | None:
+    """The value of the first ``/proc/cpuinfo`` line starting with ``prefix`` (None without one or the file)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(prefix):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+@functools.cache
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX bf16 tiles (oneDNN then runs bf16 matmuls ~5x faster than float32)."""
+    return "amx_bf16" in (_cpuinfo_line("flags") or "").split()
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere), so that hours can be compared."""
+    return _cpuinfo_line("model name") or platform.processor() or "unknown"
+
+
+def machine_info() -> dict:
+    """The machine that ran a command (sweep manifests, ``corerl bench``): host, CPU model, AMX, cores, versions."""
+    import torch
+
+    return {
+        "host": socket.gethostname(),
+        "cpu": cpu_model(),
+        "amx": cpu_has_amx(),
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+    }
