@@ -81,6 +81,19 @@ def test_simulated_vlm_reads_only_the_shown_frames():
     assert teacher.label([SegmentPair(first, changed, "a")])[0].y != 1.0
 
 
+def test_simulated_vlm_at_image_level_reads_the_last_step_like_the_real_image_labeler():
+    teacher = SimulatedVLM(TeacherConfig(), 0, "metaworld/sweep-into", 1, "image")
+    first, second = _sweep_segment((0.6, 0.62)), _sweep_segment((0.6, 0.80))
+    assert teacher.label([SegmentPair(first, second, "a")])[0].y == 1.0  # B's last frame: cube near the hole
+    for k in (0, 9, 18):  # unshown steps, the first one included
+        changed = _sweep_segment((0.6, 0.80))
+        changed.obs[k, 4:7] = [0.3, 0.5, 0.02]
+        assert teacher.label([SegmentPair(first, changed, "a")])[0].y == 1.0
+    changed = _sweep_segment((0.6, 0.80))
+    changed.obs[-1, 4:7] = [0.3, 0.5, 0.02]
+    assert teacher.label([SegmentPair(first, changed, "a")])[0].y != 1.0
+
+
 def test_simulated_vlm_follows_the_prompt_rules():
     teacher = _sweep_teacher(noise_scale=0.0, score_noise=0.0)
     # both clips look like the start: no preference, whatever happens in the hidden arm

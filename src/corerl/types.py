@@ -106,5 +106,10 @@ def importance_weights(
 
 
 def frame_positions(length: int, frames: int) -> np.ndarray:
-    """Indices of the ``frames`` evenly spaced steps of a ``length``-step segment that are shown to a VLM."""
+    """Indices of the ``frames`` evenly spaced steps of a ``length``-step segment that are shown to a VLM.
+
+    One frame is the segment's last step: the image that RL-VLM-F's labeler renders (the state a segment reached).
+    """
+    if frames == 1:
+        return np.array([length - 1], dtype=np.int64)
     return np.round(np.linspace(0, length - 1, frames)).astype(np.int64)

@@ -31,7 +31,7 @@ from corerl.feedback.teachers import (
     two_stage_queries,
 )
 from corerl.feedback.templates import load_prompt
-from corerl.types import NO_PREFERENCE, Preference, Segment, SegmentPair
+from corerl.types import NO_PREFERENCE, Preference, Segment, SegmentPair, frame_positions
 
 
 def _client(config: TeacherConfig, run_dir: Path, name: str):
@@ -44,7 +44,8 @@ class _FrameVLM(VLMLabeler):
     """The single-frame labelers' frame: the segment's last step, re-rendered at the VLM size."""
 
     def _frame(self, segment: Segment) -> np.ndarray:
-        return self.task.render_state(segment.sim_states[-1], segment.episode_state, self.spec.vlm_image_size)
+        (last,) = frame_positions(len(segment), 1)
+        return self.task.render_state(segment.sim_states[last], segment.episode_state, self.spec.vlm_image_size)
 
 
 class ImageVLMTeacher(_FrameVLM):

@@ -167,7 +167,9 @@ class HumanTeacher:
         media, frames = {}, {}
         for side, segment in (("a", pair.first), ("b", pair.second)):
             if kind == "image":
-                media[side] = _write_png(self.media / f"{stem}_{side}.png", self._frames(segment, [-1])[0]).name
+                media[side] = _write_png(
+                    self.media / f"{stem}_{side}.png", self._frames(segment, frame_positions(len(segment), 1))[0]
+                ).name
                 continue
             clip = self._frames(segment, range(len(segment)))
             media[side] = _write_clip(self.media / f"{stem}_{side}.mp4", clip).name
@@ -176,7 +178,9 @@ class HumanTeacher:
         return Item(pair.query_id, kind, media, frames)
 
     def _rating_item(self, segment: Segment, query_id: str) -> Item:
-        path = _write_png(self.media / f"{_stem(query_id)}_a.png", self._frames(segment, [-1])[0])
+        path = _write_png(
+            self.media / f"{_stem(query_id)}_a.png", self._frames(segment, frame_positions(len(segment), 1))[0]
+        )
         return Item(query_id, "rating", {"a": path.name})
 
     def _preference(self, pair: SegmentPair, answer: dict | None) -> Preference | None:
