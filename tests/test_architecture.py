@@ -193,10 +193,10 @@ def test_resume_of_an_old_checkpoint_exits_2_with_one_line(tmp_path, capsys):
     assert len(err) == 1 and "format 2" in err[0]
 
 
-@pytest.mark.parametrize("method", ["core", "rl-vlm-f"])
+@pytest.mark.parametrize("method", ["core", "rl-vlm-f", "eureka", "erl-vlm", "prefvlm"])
 def test_replacing_ground_truth_progress_by_noise_changes_no_decision(method, tmp_path, monkeypatch):
-    """Progress reaches only logs and analyses: with it replaced by noise, the F_c choice, every label and the
-    trained policy are the same (the simulated VLM reads the shown frames, F_c reads task success)."""
+    """Progress reaches only logs and analyses: with it replaced by noise, the F_c choice, every label or rating and
+    the trained policy are the same (the simulated VLM and rater read the shown frames, F_c reads task success)."""
     import sqlite3
 
     from corerl.tasks.metaworld import MetaWorldTask
@@ -210,12 +210,18 @@ def test_replacing_ground_truth_progress_by_noise_changes_no_decision(method, tm
     noisy.run()
     assert not np.array_equal(honest.buffer.progress[:600], noisy.buffer.progress[:600])  # the noise did arrive
 
-    def labels(trainer):
-        with sqlite3.connect(trainer.run_dir / "preferences.sqlite") as db:
-            return db.execute("SELECT * FROM labels ORDER BY seq").fetchall()
+    def feedback(trainer):  # every stored answer (preferences, ratings), table by table
+        path = trainer.run_dir / "preferences.sqlite"
+        if not path.exists():
+            return {}
+        with sqlite3.connect(path) as db:
+            names = [n for (n,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+            return {n: db.execute(f"SELECT * FROM {n} ORDER BY seq").fetchall() for n in names if n != "sessions"}
 
-    assert labels(honest) == labels(noisy) and len(labels(honest)) > 0
-    if method == "core":
+    answers = feedback(honest)
+    assert answers == feedback(noisy)
+    assert (sum(map(len, answers.values())) > 0) == (method != "eureka")  # Eureka asks no teacher
+    if "formal" in honest.modules:
         a, b = honest.modules["formal"], noisy.modules["formal"]
         assert a.fc_scores == b.fc_scores and a.search.best_program.source == b.search.best_program.source
     for a, b in zip(honest.sac.actor.parameters(), noisy.sac.actor.parameters(), strict=True):
