@@ -10,11 +10,12 @@ from corerl.config import apply_overrides, preset
 from corerl.trainer import Trainer
 
 
-def _best_success_within_200k(method: str, run_dir, seed: int) -> float:
+def _best_success_within_200k(method: str, run_dir, seed: int, start: str = "near") -> float:
     """Best evaluation success (10 episodes every 10k steps) of a 200k-step run, stopping at the first >= 80 %.
 
     One torch thread, as in the measured runs: with a fixed seed and thread count a run is deterministic on a
-    given CPU, so the test repeats the run whose curve the README shows.
+    given CPU, so the test repeats the run whose curve the README shows. ``start`` is the start state it was
+    measured with.
     """
     config = apply_overrides(
         preset("metaworld"),
@@ -27,6 +28,7 @@ def _best_success_within_200k(method: str, run_dir, seed: int) -> float:
             "eval_every": 10_000,
             "video": False,
             "progress_bar": False,
+            "scene": {"start": start},
         },
     )
     trainer = Trainer(config, run_dir)
@@ -39,10 +41,13 @@ def _best_success_within_200k(method: str, run_dir, seed: int) -> float:
 
 @pytest.mark.slow
 def test_env_dense_seed2_reproduces_its_measured_drawer_open_success(tmp_path):
-    """Pinned seed (reproducibility, not learning): env-dense seed 2 reached 90 % at 100k."""
+    """Pinned seed (reproducibility, not learning): env-dense seed 2 reached 90 % at 100k from MetaWorld's start.
+
+    Measured before the paper's start state became the default (2026-12-16), so it runs with MetaWorld's own.
+    """
     # Seed 2 reached 90 % at 100k. Seeds 0 and 1 were still at 0 % when stopped at 93k and 138k: under MetaWorld's
     # caging reward some seeds settle under the handle first (docs/results.md).
-    assert _best_success_within_200k("env-dense", tmp_path / "run", seed=2) >= 0.8
+    assert _best_success_within_200k("env-dense", tmp_path / "run", seed=2, start="metaworld") >= 0.8
 
 
 @pytest.mark.slow
