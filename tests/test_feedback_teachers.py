@@ -258,3 +258,24 @@ def test_video_labeler_never_turns_failures_into_labels(vlm_setup, tmp_path):
         assert "request: " in log and "parse: " in log
     finally:
         server.close()
+
+
+@pytest.mark.slow
+def test_simulated_vlm_mean_over_the_7_metaworld_tasks_stays_near_the_papers_fig5():
+    """The calibration of docs/offline-stand-ins.md: `corerl teacher-stats` settings (400 pairs, 20 episodes, seed 0)
+    on the 7 MetaWorld tasks average to Fig. 5 (51.5 / 15.0 / 33.5 %, rho 0.48) within 3 points and 0.1, while the
+    tasks themselves spread (their shares are not forced)."""
+    from corerl.analysis.standalone import label_rollout_pairs
+
+    tasks = ["soccer", "sweep-into", "drawer-open", "button-press", "dial-turn", "hammer", "peg-insert"]
+    stats = []
+    for task in tasks:
+        _, _, pairs, labels = label_rollout_pairs(f"metaworld/{task}", TeacherConfig(), 400, 20, 20, 0)
+        stats.append(label_stats(pairs, labels))
+    mean = {k: np.mean([s[k] for s in stats]) for k in ("correct_pct", "incorrect_pct", "no_preference_pct")}
+    assert mean["correct_pct"] == pytest.approx(51.5, abs=3)
+    assert mean["incorrect_pct"] == pytest.approx(15.0, abs=3)
+    assert mean["no_preference_pct"] == pytest.approx(33.5, abs=3)
+    assert np.mean([s["score_spearman"] for s in stats]) == pytest.approx(0.48, abs=0.1)
+    correct = [s["correct_pct"] for s in stats]
+    assert max(correct) - min(correct) > 20  # button-press's shallow press is hard to see, peg-insert's peg is not
