@@ -317,6 +317,53 @@ def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_pat
     assert (tmp_path / "r" / "report.md").read_text().startswith("# corerl report")
 
 
+def test_an_archive_reports_the_same_holds_every_label_and_the_sweep_rerun_on_it_does_no_work(
+    reference_sweep, tmp_path, capsys
+):
+    archived = tmp_path / "archive"
+    assert main(["archive", str(reference_sweep), "--out", str(archived), "--labels"]) == 0
+    assert capsys.readouterr().out.startswith("archived 4 finished runs")
+    kept = [p.relative_to(archived).parts for p in archived.rglob("*") if p.is_file()]
+    assert not [parts for parts in kept if {"checkpoints", "tb", ".lock"} & set(parts)]
+    assert sum(p.stat().st_size for p in archived.rglob("*")) < sum(
+        p.stat().st_size for p in reference_sweep.rglob("*")
+    )
+    for name in NAMES:
+        assert _labels(archived / name) == _labels(reference_sweep / name) != []
+        assert _metrics(archived / name) == _metrics(reference_sweep / name)
+    for source, out in ((reference_sweep, "from-sweep"), (archived, "from-archive")):
+        assert main(["report", str(source), "--out", str(tmp_path / out)]) == 0
+    csvs = [(tmp_path / out / "report.csv").read_text() for out in ("from-sweep", "from-archive")]
+    assert csvs[0] == csvs[1] and "drawer-open" in csvs[0]
+    capsys.readouterr()
+    assert main(["sweep", *GRID, "--out", str(archived), "--engine", "local"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["ran"] == 0
+
+
+def test_an_archive_leaves_out_unfinished_runs_videos_on_request_and_refuses_a_target_inside(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _fake_run(runs / "done", 0, 1.0)
+    (runs / "done" / "videos").mkdir()
+    (runs / "done" / "videos" / "final.mp4").write_bytes(b"x" * 100)
+    (runs / "done" / "checkpoints").mkdir()
+    (runs / "done" / "checkpoints" / "latest.pt").write_bytes(b"x" * 100)
+    (runs / "started").mkdir()
+    (runs / "started" / "config.json").write_text("{}")
+    assert main(["archive", str(runs), "--out", str(tmp_path / "a"), "--no-videos"]) == 0
+    assert capsys.readouterr().out.splitlines()[1] == "left out 1 unfinished: started"
+    assert sorted(p.name for p in (tmp_path / "a" / "done").iterdir()) == ["config.json", "metrics.csv", "summary.json"]
+    assert main(["archive", str(runs / "done"), "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "b" / "done" / "videos" / "final.mp4").exists()
+    assert not (tmp_path / "b" / "done" / "checkpoints").exists()
+    for bad in (
+        ["archive", str(runs), "--out", str(runs / "inside")],
+        ["archive", str(runs / "started"), "--out", "x"],
+    ):
+        capsys.readouterr()
+        assert main(bad) == 2
+        assert capsys.readouterr().err.count("\n") == 1
+
+
 def _fake_run(
     folder: Path, seed: int, success: float, kl_weight: float = 5.0, threads: int = 1, progress: float = 0.5
 ) -> None:

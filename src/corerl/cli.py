@@ -198,6 +198,15 @@ def _cmd_report(args: argparse.Namespace) -> None:
     print(f"curves:   {plot(runs, args.plot or out / 'report.png', by)}")
 
 
+def _cmd_archive(args: argparse.Namespace) -> None:
+    from corerl.archive import archive
+
+    done = archive(args.sources, args.out, labels=args.labels, videos=not args.no_videos)
+    print(f"archived {len(done.runs)} finished runs ({done.bytes / 1e6:.1f} MB) into {args.out}")
+    if done.unfinished:
+        print(f"left out {len(done.unfinished)} unfinished: {', '.join(done.unfinished)}")
+
+
 def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     import shlex
 
@@ -494,6 +503,7 @@ def main(argv: list[str] | None = None) -> int:
             "frm": lambda: _cmd_frm(args),
             "rrm": lambda: _cmd_rrm(args),
             "report": lambda: _cmd_report(args),
+            "archive": lambda: _cmd_archive(args),
             "agreement": lambda: _cmd_agreement(args),
             "bench": lambda: _cmd_bench(args),
         }[args.command]()
