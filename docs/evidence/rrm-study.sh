@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# The residual reward's quality on the honest teacher (docs/results.md, "Residual reward"): rho with true progress
+# after 300 labels, trained session by session as in a run, seeds 0-2.
+#
+#   bash docs/evidence/rrm-study.sh tau    [OUT]   # alpha in {0, 5} x tau in {1, 0.1, 0.03}, sweep-into and drawer-open
+#   bash docs/evidence/rrm-study.sh levers [OUT]   # the reward learner's levers, one at a time, on sweep-into
+#
+# Two single-thread processes at a time (one per core), one folder per seed: OUT/<study>/<task>/s<seed>. Every result
+# is kept in its rrm_results.jsonl as it is made; rerunning a mode continues where a killed one stopped (a seed's
+# labels are the same every time). It ends by printing, per study and task, the table over the seeds from those
+# results (merged into OUT/<study>/<task>/rrm_results.jsonl; nothing is trained again). Default OUT: runs/rrm-study.
+set -euo pipefail
+mode=${1:?tau or levers}; out=${2:-runs/rrm-study}
+corerl=${CORERL:-corerl}
+export OMP_NUM_THREADS=1  # one torch thread per process
+
+case $mode in
+  tau) studies=("tau --kl-weights 0,5 --temperatures 1,0.1,0.03"); tasks=(sweep-into drawer-open) ;;
+  levers)
+    studies=(
+      "epochs-30 --kl-weights 0,5 --rrm.max-epochs 30 --rrm.early-stop-accuracy 1"
+      "shift-4 --kl-weights 0,5 --rrm.augment-shift 4"
+      "decay-0.01 --kl-weights 0,5 --rrm.weight-decay 0.01"
+      "smoothing-0.1 --kl-weights 0,5 --rrm.label-smoothing 0.1"
+      "frame-84 --kl-weights 0,5 --frame-size 84"
+      "all-3 --kl-weights 0,5 --rrm.augment-shift 4 --rrm.weight-decay 0.01 --rrm.label-smoothing 0.1"
+    )
+    tasks=(sweep-into) ;;
+  *) echo "rrm-study.sh: unknown mode $mode (tau or levers)" >&2; exit 2 ;;
+esac
+
+for entry in "${studies[@]}"; do
+  read -r name args <<< "$entry"
+  for task in "${tasks[@]}"; do
+    for seed in 0 1 2; do
+      dir="$out/$name/$task/s$seed"
+      mkdir -p "$dir"
+      while [ "$(jobs -rp | wc -l)" -ge 2 ]; do wait -n || true; done
+      # shellcheck disable=SC2086
+      "$corerl" rrm --task "metaworld/$task" --labels 300 --seed "$seed" --out "$dir" $args > "$dir/rrm.log" 2>&1 &
+    done
+  done
+done
+wait || true
+for entry in "${studies[@]}"; do
+  read -r name args <<< "$entry"
+  for task in "${tasks[@]}"; do
+    cat "$out/$name/$task"/s[012]/rrm_results.jsonl > "$out/$name/$task/rrm_results.jsonl"
+    echo "== $name, metaworld/$task, 300 labels, seeds 0-2"
+    # shellcheck disable=SC2086
+    "$corerl" rrm --task "metaworld/$task" --labels 300 --seeds 0,1,2 --out "$out/$name/$task" $args | tail -n 8
+  done
+done
