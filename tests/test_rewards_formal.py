@@ -322,3 +322,39 @@ def test_a_program_returning_3_trains_with_a_clipped_formal_reward_instead_of_en
     header, last = metrics[0].split(","), metrics[-1].split(",")
     episode_steps = 500  # one MetaWorld episode: its formal return is 0.5 per step
     assert float(last[header.index("formal_return")]) == pytest.approx(0.5 * episode_steps)
+
+
+@pytest.mark.parametrize(
+    ("successes", "per", "chosen", "steps"),
+    [
+        ({1: 0.0, 2: 0.6, 3: 0.6}, "candidate", 2, 200),  # the highest success; a tie goes to the first proposed
+        ({1: 0.2, 2: 0.0, 3: 0.8}, "total", 3, 66),  # "in total": the 200 steps shared by the 3 candidates
+        ({1: 0.0, 2: 0.0, 3: 0.0}, "candidate", 1, 200),  # no success anywhere: the first proposed
+    ],
+)
+def test_fc_chooses_by_candidate_success_alone_with_its_steps_per_candidate(
+    successes, per, chosen, steps, tmp_path, monkeypatch
+):
+    from corerl.config import apply_overrides, preset
+    from corerl.interface import CandidateRun
+    from corerl.trainer import Trainer
+
+    trained = []
+
+    def train_candidate(self, build, component, n_steps, eval_episodes, index, folder):
+        trained.append((index, n_steps, folder.name))
+        return CandidateRun(folder, successes[index], None, None, None)
+
+    monkeypatch.setattr(Trainer, "train_candidate", train_candidate)
+    config = apply_overrides(
+        preset("smoke"),
+        {"task": "metaworld/drawer-open", "method": "frm", "steps": 100,
+         "frm": {"candidates": 3, "init_steps": 200, "init_steps_per": per}},
+    )  # fmt: skip
+    trainer = Trainer(config, tmp_path / "r")
+    trainer.run()
+    formal = trainer.modules["formal"]
+    assert [(i, n) for i, n, _ in trained] == [(1, steps), (2, steps), (3, steps)]
+    by_index = {i: name.split("_", 1)[1] for i, _, name in trained}  # candidate number -> program id
+    assert formal.fc_scores == {by_index[i]: s for i, s in successes.items()}
+    assert formal.search.best_program.id == by_index[chosen]
