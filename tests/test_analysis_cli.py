@@ -43,6 +43,22 @@ def test_rrm_prints_rho_per_alpha(short_episodes, capsys):
     assert "reward learner: 48 px frames, --rrm.max-epochs 1\n" in out  # only what differs from the defaults
 
 
+def test_a_killed_rrm_study_continues_from_its_results_file_even_after_a_torn_line(short_episodes, tmp_path, capsys):
+    import json
+
+    argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "20", "--rrm.max-epochs", "1", "--out", str(tmp_path)]
+    assert main([*argv, "--kl-weights", "5"]) == 0
+    first = re.search(r"alpha 5: .*", capsys.readouterr().out).group(0)
+    cache = tmp_path / "rrm_results.jsonl"
+    with cache.open("a") as f:
+        f.write('{"setting": "killed mid-wr')  # the study was killed while writing its next result
+    assert main([*argv, "--kl-weights", "5,0"]) == 0
+    assert re.search(r"alpha 5: .*", capsys.readouterr().out).group(0) == first  # read back, not trained again
+    lines = cache.read_text().splitlines()
+    records = [json.loads(line) for line in lines if line.endswith("}")]
+    assert len(lines) == 3 and [r["alpha"] for r in records] == [5.0, 0.0]
+
+
 def test_report_renders_table_and_png(tmp_path, capsys):
     for seed in (0, 1):
         config = apply_overrides(preset("smoke"), {"task": "metaworld/drawer-open", "seed": seed, "steps": 500})

@@ -340,28 +340,85 @@ def test_an_archive_reports_the_same_holds_every_label_and_the_sweep_rerun_on_it
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["ran"] == 0
 
 
-def test_an_archive_leaves_out_unfinished_runs_videos_on_request_and_refuses_a_target_inside(tmp_path, capsys):
+def test_an_archive_keeps_failed_trials_as_failed_leaves_out_unfinished_ones_and_videos_on_request(tmp_path, capsys):
     runs = tmp_path / "runs"
     _fake_run(runs / "done", 0, 1.0)
-    (runs / "done" / "videos").mkdir()
-    (runs / "done" / "videos" / "final.mp4").write_bytes(b"x" * 100)
+    for name, data in (("videos/final.mp4", b"v"), ("eval/t/eval.json", b"{}"), ("eval/t/video.mp4", b"v")):
+        (runs / "done" / name).parent.mkdir(parents=True, exist_ok=True)
+        (runs / "done" / name).write_bytes(data)
     (runs / "done" / "checkpoints").mkdir()
     (runs / "done" / "checkpoints" / "latest.pt").write_bytes(b"x" * 100)
+    (runs / "done" / "formal" / "fc" / "1_ab").mkdir(parents=True)  # an F_c training: part of its run
+    (runs / "done" / "formal" / "fc" / "1_ab" / "config.json").write_text("{}")
+    (runs / "done" / "formal" / "fc" / "1_ab" / "summary.json").write_text("{}")
+    with sqlite3.connect(runs / "done" / "preferences.sqlite") as db:
+        db.execute("CREATE TABLE labels (seq INTEGER)")
+    _fake_run(runs / "broken", 1, 0.0)
+    (runs / "broken" / "summary.json").unlink()
+    (runs / "broken" / "failed.json").write_text('{"error": "ValueError: x"}')
+    (runs / "broken" / "checkpoints").mkdir()
+    (runs / "broken" / "checkpoints" / "latest.pt").write_bytes(b"x")
     (runs / "started").mkdir()
     (runs / "started" / "config.json").write_text("{}")
     assert main(["archive", str(runs), "--out", str(tmp_path / "a"), "--no-videos"]) == 0
-    assert capsys.readouterr().out.splitlines()[1] == "left out 1 unfinished: started"
-    assert sorted(p.name for p in (tmp_path / "a" / "done").iterdir()) == ["config.json", "metrics.csv", "summary.json"]
-    assert main(["archive", str(runs / "done"), "--out", str(tmp_path / "b")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("archived 1 finished runs and 1 failed") and lines[1] == "left out 1 unfinished: started"
+    kept = sorted(p.relative_to(tmp_path / "a").as_posix() for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert kept == [
+        "broken/config.json",
+        "broken/failed.json",
+        "broken/metrics.csv",
+        "done/config.json",
+        "done/eval/t/eval.json",
+        "done/formal/fc/1_ab/config.json",
+        "done/formal/fc/1_ab/summary.json",
+        "done/metrics.csv",
+        "done/summary.json",
+    ]  # no checkpoints, label database or videos; the failed trial's error and curve
+    assert main(["archive", str(runs / "done"), "--out", str(tmp_path / "b"), "--labels"]) == 0
     assert (tmp_path / "b" / "done" / "videos" / "final.mp4").exists()
-    assert not (tmp_path / "b" / "done" / "checkpoints").exists()
-    for bad in (
-        ["archive", str(runs), "--out", str(runs / "inside")],
-        ["archive", str(runs / "started"), "--out", "x"],
-    ):
+    with sqlite3.connect(tmp_path / "b" / "done" / "preferences.sqlite") as db:
+        assert db.execute("SELECT name FROM sqlite_master").fetchall() == [("labels",)]
+
+
+def test_an_archive_copies_every_sweeps_manifest_and_replaces_a_run_archived_before(tmp_path, capsys):
+    for sweep in ("s1", "s2"):
+        _fake_run(tmp_path / "runs" / sweep / "t", 0, 1.0)
+        (tmp_path / "runs" / sweep / "sweep.json").write_text(json.dumps({"trials": [{"name": "t"}], "of": sweep}))
+    assert main(["archive", str(tmp_path / "runs"), "--out", str(tmp_path / "a")]) == 0
+    for sweep in ("s1", "s2"):
+        assert json.loads((tmp_path / "a" / sweep / "sweep.json").read_text())["of"] == sweep
+    (tmp_path / "runs" / "s1" / "t" / "summary.json").write_text("{}")  # the run changed: archived again, replaced
+    assert main(["archive", str(tmp_path / "runs" / "s1"), "--out", str(tmp_path / "a" / "s1")]) == 0
+    assert (tmp_path / "a" / "s1" / "t" / "summary.json").read_text() == "{}"
+    assert not [p for p in (tmp_path / "a").rglob("*archiving*")]
+
+
+def test_a_bad_archive_request_is_one_line_before_anything_is_copied_or_deleted(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    for name in ("r1", "r2"):
+        _fake_run(runs / name, 0, 1.0)
+    _fake_run(tmp_path / "other" / "r1", 1, 1.0)
+    (tmp_path / "file").write_text("x")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    bad = [
+        (["archive", str(runs / "r1"), "--out", str(runs)], "must not lie inside one another"),  # would delete r1
+        (["archive", str(runs), "--out", str(runs / "inside")], "must not lie inside one another"),
+        (["archive", str(runs), str(runs / "r2"), "--out", str(tmp_path / "a")], "lies inside the source"),
+        (["archive", str(runs), str(tmp_path / "other"), "--out", str(tmp_path / "a")], "would both be archived"),
+        (["archive", str(runs), str(tmp_path / "missing"), "--out", str(tmp_path / "a")], "is not a folder"),
+        (["archive", str(runs), "--out", str(tmp_path / "file")], "is a file"),
+        (["archive", str(tmp_path / "other" / "r1" / "nothing"), "--out", str(tmp_path / "a")], "is not a folder"),
+    ]
+    for argv, message in bad:
         capsys.readouterr()
-        assert main(bad) == 2
-        assert capsys.readouterr().err.count("\n") == 1
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, (argv, err)
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before  # nothing copied or deleted
+    (tmp_path / "empty").mkdir()
+    assert main(["archive", str(tmp_path / "empty"), "--out", str(tmp_path / "a")]) == 2
+    assert "no finished run" in capsys.readouterr().err
 
 
 def _fake_run(

@@ -7,8 +7,9 @@
 #
 # Two single-thread processes at a time (one per core), one folder per seed: OUT/<study>/<task>/s<seed>. Every result
 # is kept in its rrm_results.jsonl as it is made; rerunning a mode continues where a killed one stopped (a seed's
-# labels are the same every time). It ends by printing, per study and task, the table over the seeds from those
-# results (merged into OUT/<study>/<task>/rrm_results.jsonl; nothing is trained again). Default OUT: runs/rrm-study.
+# labels are the same every time). If every seed succeeded it ends by printing, per study and task, the table over
+# the seeds from those results (merged into OUT/<study>/<task>/rrm_results.jsonl: each seed's rollouts and labels
+# are made again, a minute, but no model is trained again). Default OUT: runs/rrm-study.
 set -euo pipefail
 mode=${1:?tau or levers}; out=${2:-runs/rrm-study}
 corerl=${CORERL:-corerl}
@@ -29,19 +30,30 @@ case $mode in
   *) echo "rrm-study.sh: unknown mode $mode (tau or levers)" >&2; exit 2 ;;
 esac
 
+failed=()
+reap() {  # wait for one job; remember its folder if it failed
+  local pid
+  wait -n -p pid || failed+=("${dirs[$pid]}")
+}
+declare -A dirs
 for entry in "${studies[@]}"; do
   read -r name args <<< "$entry"
   for task in "${tasks[@]}"; do
     for seed in 0 1 2; do
       dir="$out/$name/$task/s$seed"
       mkdir -p "$dir"
-      while [ "$(jobs -rp | wc -l)" -ge 2 ]; do wait -n || true; done
+      while [ "$(jobs -rp | wc -l)" -ge 2 ]; do reap; done
       # shellcheck disable=SC2086
-      "$corerl" rrm --task "metaworld/$task" --labels 300 --seed "$seed" --out "$dir" $args > "$dir/rrm.log" 2>&1 &
+      "$corerl" rrm --task "metaworld/$task" --labels 300 --seed "$seed" --out "$dir" $args >> "$dir/rrm.log" 2>&1 &
+      dirs[$!]=$dir
     done
   done
 done
-wait || true
+while [ "$(jobs -rp | wc -l)" -gt 0 ]; do reap; done
+if [ ${#failed[@]} -gt 0 ]; then
+  echo "rrm-study.sh: failed (see rrm.log there; rerun to continue): ${failed[*]}" >&2
+  exit 1
+fi
 for entry in "${studies[@]}"; do
   read -r name args <<< "$entry"
   for task in "${tasks[@]}"; do

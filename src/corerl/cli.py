@@ -201,8 +201,10 @@ def _cmd_report(args: argparse.Namespace) -> None:
 def _cmd_archive(args: argparse.Namespace) -> None:
     from corerl.archive import archive
 
+    _check_out(args.out)
     done = archive(args.sources, args.out, labels=args.labels, videos=not args.no_videos)
-    print(f"archived {len(done.runs)} finished runs ({done.bytes / 1e6:.1f} MB) into {args.out}")
+    failed = f" and {len(done.failed)} failed" if done.failed else ""
+    print(f"archived {len(done.runs)} finished runs{failed} ({done.bytes / 1e6:.1f} MB) into {args.out}")
     if done.unfinished:
         print(f"left out {len(done.unfinished)} unfinished: {', '.join(done.unfinished)}")
 

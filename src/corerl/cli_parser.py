@@ -483,8 +483,12 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
     )
     keep.add_argument("sources", type=Path, nargs="+", help="run folders, a sweep folder, or folders holding runs")
     keep.add_argument("--out", type=Path, required=True, help="the archive folder (a run already there is replaced)")
-    keep.add_argument("--labels", action="store_true", help="also copy each run's preferences.sqlite (a snapshot)")
-    keep.add_argument("--no-videos", action="store_true", help="leave out videos/ and eval/ (e.g. to commit it)")
+    keep.add_argument(
+        "--labels",
+        action="store_true",
+        help="also copy each run's preferences.sqlite and query_cache.sqlite (snapshots)",
+    )
+    keep.add_argument("--no-videos", action="store_true", help="leave out every .mp4 (e.g. to commit the archive)")
     agree = sub.add_parser(
         "agreement",
         help="Cohen's kappa and the confusion table of a folder's stored labels against another label source",

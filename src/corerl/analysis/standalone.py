@@ -200,7 +200,10 @@ def run_rrm(
         results["rho"][(kl, tau)] = {"spearman": rho, **stats}
         if cache is not None:  # a killed study continues from here (the labels are the same for a seed)
             cache.parent.mkdir(parents=True, exist_ok=True)
+            torn = cache.exists() and cache.stat().st_size and not cache.read_bytes().endswith(b"\n")
             with cache.open("a") as f:
+                if torn:  # a study killed mid-write: its partial line stays a line of its own (skipped)
+                    f.write("\n")
                 record = {"setting": setting, "alpha": float(kl), "tau": float(tau)}
                 f.write(json.dumps(record | {"result": results["rho"][(kl, tau)]}, default=float) + "\n")
     return results
@@ -208,12 +211,15 @@ def run_rrm(
 
 def _cached_rrm(cache: Path | None, setting: str) -> dict:
     """Results of (alpha, tau) already measured in ``cache`` (JSON lines) with exactly this ``setting`` (task,
-    teacher and residual configs, sizes, seed, labels)."""
+    teacher and residual configs, sizes, seed, labels); a line a killed study left unfinished is skipped."""
     if cache is None or not cache.exists():
         return {}
     out = {}
     for line in cache.read_text().splitlines():
-        record = json.loads(line)
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
         if record["setting"] == setting:
             out[(record["alpha"], record["tau"])] = record["result"]
     return out
