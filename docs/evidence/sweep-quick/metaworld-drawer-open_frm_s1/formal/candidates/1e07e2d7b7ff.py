@@ -1,0 +1,14 @@
+import numpy as np
+
+
+def reward_function(observation, action, target_pos):
+    first_obj_pos = observation[4:7]
+    hand_pos = observation[0:3]
+    hand_pos_to_first_obj_pos_temperature = 0.1538
+    hand_pos_to_first_obj_pos_weight = 0.4759
+    hand_pos_to_first_obj_pos = hand_pos_to_first_obj_pos_weight * np.exp(-np.linalg.norm(hand_pos - first_obj_pos) / hand_pos_to_first_obj_pos_temperature)
+    hand_pos_to_target_pos_z_temperature = 0.0593
+    hand_pos_to_target_pos_z_weight = 0.0240
+    hand_pos_to_target_pos_z = hand_pos_to_target_pos_z_weight * np.exp(-np.abs(hand_pos[2] - target_pos[2]) / hand_pos_to_target_pos_z_temperature)
+    total = hand_pos_to_first_obj_pos + hand_pos_to_target_pos_z
+    return total, {"hand_pos_to_first_obj_pos": hand_pos_to_first_obj_pos, "hand_pos_to_target_pos_z": hand_pos_to_target_pos_z}

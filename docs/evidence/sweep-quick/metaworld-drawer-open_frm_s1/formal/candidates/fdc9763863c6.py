@@ -1,0 +1,16 @@
+import numpy as np
+
+
+def reward_function(observation, action, target_pos):
+    first_obj_pos = observation[4:7]
+    hand_pos = observation[0:3]
+    first_obj_pos_to_target_pos_temperature = 0.4368
+    first_obj_pos_to_target_pos_weight = 0.2708
+    first_obj_pos_to_target_pos = first_obj_pos_to_target_pos_weight * np.exp(-np.linalg.norm(first_obj_pos - target_pos) / first_obj_pos_to_target_pos_temperature)
+    hand_pos_to_target_pos_temperature = 0.0365
+    hand_pos_to_target_pos_weight = 0.0986
+    hand_pos_to_target_pos = hand_pos_to_target_pos_weight * np.exp(-np.linalg.norm(hand_pos - target_pos) / hand_pos_to_target_pos_temperature)
+    gripper_open_weight = 0.1304
+    gripper_open = gripper_open_weight * np.clip(observation[3], 0.0, 1.0)
+    total = first_obj_pos_to_target_pos + hand_pos_to_target_pos + gripper_open
+    return total, {"first_obj_pos_to_target_pos": first_obj_pos_to_target_pos, "hand_pos_to_target_pos": hand_pos_to_target_pos, "gripper_open": gripper_open}
