@@ -17,14 +17,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from corerl.errors import ConfigError
+from corerl.sweep.engines import FAILED, LOG
+from corerl.sweep.runner import MANIFEST
 
 #: Names, anywhere in a run folder, that only resuming (or TensorBoard) reads.
 RESUME_ONLY = frozenset({"checkpoints", "tb", ".lock"})
 #: The label and answer databases: left out unless asked for (``labels=True``), then copied consistently.
 DATABASES = frozenset({"preferences.sqlite", "query_cache.sqlite"})
 #: What is kept of a failed trial: its settings, its error, its log and its curve so far.
-FAILED_KEPT = ("config.json", "failed.json", "trial.log", "metrics.csv")
-SUMMARY, FAILED, MANIFEST = "summary.json", "failed.json", "sweep.json"
+FAILED_KEPT = ("config.json", FAILED, LOG, "metrics.csv")
+SUMMARY = "summary.json"
 
 
 @dataclass

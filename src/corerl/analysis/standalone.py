@@ -200,12 +200,11 @@ def run_rrm(
         results["rho"][(kl, tau)] = {"spearman": rho, **stats}
         if cache is not None:  # a killed study continues from here (the labels are the same for a seed)
             cache.parent.mkdir(parents=True, exist_ok=True)
-            torn = cache.exists() and cache.stat().st_size and not cache.read_bytes().endswith(b"\n")
-            with cache.open("a") as f:
-                if torn:  # a study killed mid-write: its partial line stays a line of its own (skipped)
-                    f.write("\n")
+            with cache.open("a+b") as f:  # opened at its end
+                if f.tell() and f.seek(-1, 2) >= 0 and f.read(1) != b"\n":
+                    f.write(b"\n")  # a study killed mid-write: its partial line stays one of its own (skipped)
                 record = {"setting": setting, "alpha": float(kl), "tau": float(tau)}
-                f.write(json.dumps(record | {"result": results["rho"][(kl, tau)]}, default=float) + "\n")
+                f.write((json.dumps(record | {"result": results["rho"][(kl, tau)]}, default=float) + "\n").encode())
     return results
 
 
