@@ -3,7 +3,7 @@
 # after 300 labels, trained session by session as in a run, seeds 0-2.
 #
 #   bash docs/evidence/rrm-study.sh tau    [OUT]   # alpha in {0, 5} x tau in {1, 0.1, 0.03}, sweep-into and drawer-open
-#   bash docs/evidence/rrm-study.sh levers [OUT]   # the reward learner's levers, one at a time, on sweep-into
+#   bash docs/evidence/rrm-study.sh levers [OUT]   # the reward learner's levers, one at a time, both tasks
 #
 # Two single-thread processes at a time (one per core), one folder per seed: OUT/<study>/<task>/s<seed>. Every result
 # is kept in its rrm_results.jsonl as it is made; rerunning a mode continues where a killed one stopped (a seed's
@@ -26,7 +26,7 @@ case $mode in
       "frame-84 --kl-weights 0,5 --frame-size 84"
       "all-3 --kl-weights 0,5 --rrm.augment-shift 4 --rrm.weight-decay 0.01 --rrm.label-smoothing 0.1"
     )
-    tasks=(sweep-into) ;;
+    tasks=(drawer-open sweep-into) ;;  # drawer-open first: the task below the goal at the paper's settings
   *) echo "rrm-study.sh: unknown mode $mode (tau or levers)" >&2; exit 2 ;;
 esac
 
