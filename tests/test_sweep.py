@@ -89,15 +89,39 @@ def test_without_ray_the_sweep_says_so_in_one_line(tmp_path, capsys, monkeypatch
     assert err.count("\n") == 1 and "pip install 'corerl[sweep]'" in err and "--engine local" in err
 
 
+def _ray_sweep(out: Path, *flags: str) -> subprocess.CompletedProcess:
+    """``corerl sweep`` of the grid under local Ray, in a child process: Ray's driver (its threads, signal and exit
+    handlers) never lives in the test worker."""
+    command = [sys.executable, "-m", "corerl", "sweep", *GRID, "--out", str(out), *flags]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
 @pytest.fixture(scope="module")
 def reference_sweep(tmp_path_factory):
     """The smoke sweep under local Ray, uninterrupted: 2 tasks x rrm x 2 seeds."""
     out = tmp_path_factory.mktemp("sweep") / "ref"
-    assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
+    _ray_sweep(out, "--status-every", "5")
     return out
 
 
-def test_a_smoke_sweep_under_local_ray_finishes_and_a_rerun_does_no_work(reference_sweep, capsys):
+def test_ray_leaves_the_drivers_sigterm_handler_as_it_found_it():
+    script = (
+        "import signal\n"
+        "from corerl.sweep.engines import RayEngine\n"
+        "def mine(signum, frame): pass\n"
+        "signal.signal(signal.SIGTERM, mine)\n"
+        "engine = RayEngine(None, 1.0, 0.0, 1)\n"
+        "replaced = signal.getsignal(signal.SIGTERM) is not mine\n"
+        "engine.shutdown()\n"
+        "print(replaced, signal.getsignal(signal.SIGTERM) is mine)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert done.stdout.split() == ["True", "True"], done.stderr[-3000:]  # ray.init replaced it; shutdown restored it
+
+
+def test_a_smoke_sweep_under_local_ray_finishes_and_a_rerun_does_no_work(reference_sweep):
     manifest = json.loads((reference_sweep / "sweep.json").read_text())
     assert [t["name"] for t in manifest["trials"]] == NAMES
     assert manifest["invocations"][0]["engine"]["engine"] == "ray" and manifest["invocations"][0]["corerl_version"]
@@ -108,11 +132,11 @@ def test_a_smoke_sweep_under_local_ray_finishes_and_a_rerun_does_no_work(referen
         assert config["torch_threads"] == 1 and config["progress_bar"] is False
         assert json.loads((reference_sweep / name / "summary.json").read_text())["steps"] == 1000
     stamps = {n: (reference_sweep / n / "summary.json").stat().st_mtime_ns for n in NAMES}
-    capsys.readouterr()
     started = time.perf_counter()
-    assert main(["sweep", *GRID, "--out", str(reference_sweep)]) == 0
-    assert time.perf_counter() - started < 15  # no Ray started, no trial run
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == {
+    rerun = _ray_sweep(reference_sweep)
+    assert time.perf_counter() - started < 20  # no Ray started, no trial run
+    assert "nothing to run" in rerun.stderr
+    assert json.loads(rerun.stdout.strip().splitlines()[-1]) == {
         "done": 4,
         "failed": 0,
         "ran": 0,
@@ -144,7 +168,7 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
     killed_in = mid[0]
     assert not (out / killed_in / "summary.json").exists()
     finished_first = {n: (out / n / "summary.json").stat().st_mtime_ns for n in done}
-    assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
+    _ray_sweep(out, "--status-every", "5")
     for name in NAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name
@@ -184,7 +208,7 @@ def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_e
     # worker instead. Either way the trial is not failed and resumes exactly from its checkpoint, as checked below.
     log = (out / mid[0] / "trial.log").read_text()
     assert "failed" not in log.lower() and "Traceback" not in log
-    assert main(["sweep", *GRID, "--out", str(out), "--status-every", "5"]) == 0
+    _ray_sweep(out, "--status-every", "5")
     for name in NAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name

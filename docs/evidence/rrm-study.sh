@@ -4,6 +4,7 @@
 #
 #   bash docs/evidence/rrm-study.sh tau    [OUT]   # alpha in {0, 5} x tau in {1, 0.1, 0.03}, sweep-into and drawer-open
 #   bash docs/evidence/rrm-study.sh levers [OUT]   # the reward learner's levers, one at a time, both tasks
+#   TASKS=drawer-open bash docs/evidence/rrm-study.sh levers [OUT]   # one task only
 #
 # Two single-thread processes at a time (one per core), one folder per seed: OUT/<study>/<task>/s<seed>. Every result
 # is kept in its rrm_results.jsonl as it is made; rerunning a mode continues where a killed one stopped (a seed's
@@ -18,17 +19,19 @@ export OMP_NUM_THREADS=1  # one torch thread per process
 case $mode in
   tau) studies=("tau --kl-weights 0,5 --temperatures 1,0.1,0.03"); tasks=(sweep-into drawer-open) ;;
   levers)
+    # each at the paper's alpha = 5, tau = 1: compared, seed by seed on the same labels, with the tau study's row
     studies=(
-      "epochs-30 --kl-weights 0,5 --rrm.max-epochs 30 --rrm.early-stop-accuracy 1"
-      "shift-4 --kl-weights 0,5 --rrm.augment-shift 4"
-      "decay-0.01 --kl-weights 0,5 --rrm.weight-decay 0.01"
-      "smoothing-0.1 --kl-weights 0,5 --rrm.label-smoothing 0.1"
-      "frame-84 --kl-weights 0,5 --frame-size 84"
-      "all-3 --kl-weights 0,5 --rrm.augment-shift 4 --rrm.weight-decay 0.01 --rrm.label-smoothing 0.1"
+      "epochs-30 --kl-weights 5 --rrm.max-epochs 30 --rrm.early-stop-accuracy 1"
+      "shift-4 --kl-weights 5 --rrm.augment-shift 4"
+      "decay-0.01 --kl-weights 5 --rrm.weight-decay 0.01"
+      "smoothing-0.1 --kl-weights 5 --rrm.label-smoothing 0.1"
+      "frame-84 --kl-weights 5 --frame-size 84"
+      "all-3 --kl-weights 5 --rrm.augment-shift 4 --rrm.weight-decay 0.01 --rrm.label-smoothing 0.1"
     )
     tasks=(drawer-open sweep-into) ;;  # drawer-open first: the task below the goal at the paper's settings
   *) echo "rrm-study.sh: unknown mode $mode (tau or levers)" >&2; exit 2 ;;
 esac
+if [ -n "${TASKS:-}" ]; then read -r -a tasks <<< "$TASKS"; fi  # e.g. TASKS=drawer-open: that task only
 
 failed=()
 reap() {  # wait for one job; remember its folder if it failed

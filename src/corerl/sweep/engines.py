@@ -186,18 +186,23 @@ class RayEngine:
         import ray
 
         self._ray = ray
+        self._sigterm = _sigterm_handler()  # ray.init replaces it in the driver (with sys.exit); shutdown restores it
         options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
         if address:
             options["address"] = address
         else:  # a local instance: its servers listen on loopback only
             options["_node_ip_address"] = "127.0.0.1"
-        ray.init(**options)
+        try:
+            ray.init(**options)
+        except BaseException:
+            self._restore_sigterm()
+            raise
         total = ray.cluster_resources()
         fits = int(total.get("CPU", 1) // cpus) if cpus > 0 else 10**6
         if gpus > 0:
             fits = min(fits, int(total.get("GPU", 0) // gpus))
         if fits < 1:
-            ray.shutdown()
+            self._shutdown_ray()
             from corerl.errors import ConfigError
 
             raise ConfigError(
@@ -236,7 +241,23 @@ class RayEngine:
                 while not _lock_free(Path(folder)) and time.monotonic() < deadline:
                     time.sleep(0.1)
         self._running.clear()
+        self._shutdown_ray()
+
+    def _shutdown_ray(self) -> None:
         self._ray.shutdown()
+        self._restore_sigterm()
+
+    def _restore_sigterm(self) -> None:
+        if self._sigterm is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, self._sigterm)
+
+
+def _sigterm_handler():
+    """This process's SIGTERM handler (``SIG_DFL`` if it was set from C), or None off the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    handler = signal.getsignal(signal.SIGTERM)
+    return signal.SIG_DFL if handler is None else handler
 
 
 def _lock_free(folder: Path) -> bool:
