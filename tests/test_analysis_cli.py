@@ -2,6 +2,7 @@
 
 import re
 
+import numpy as np
 import pytest
 
 from corerl.cli import main
@@ -79,14 +80,19 @@ def test_rrm_grid_prints_one_row_per_alpha_and_tau(short_episodes, capsys):
     argv += ["--temperatures", "1,0.1", "--seeds", "0,1", "--rrm.max-epochs", "1", "--rrm.members", "1"]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "| α | τ | ρ (mean ± std) | n | train accuracy |" in out and "seeds 0,1" in out
+    assert "| α | τ | ρ (mean ± std) | ρ per seed | n | train accuracy |" in out and "seeds 0,1" in out
     assert "reward learner: 48 px frames, --rrm.members 1, --rrm.max-epochs 1\n" in out
     rows = re.findall(
-        r"^\| (\S+) \| (\S+) \| (-?\d\.\d{3}) ± (\d\.\d{3}) \| (\d+) \| (\d\.\d{3}) ± \d\.\d{3} \|$", out, re.M
+        r"^\| (\S+) \| (\S+) \| (-?\d\.\d{3}) ± (\d\.\d{3}) \| (-?\d\.\d{3}), (-?\d\.\d{3}) \| (\d+) "
+        r"\| (\d\.\d{3}) ± \d\.\d{3} \|$",
+        out,
+        re.M,
     )
-    assert [(a, t) for a, t, *_ in rows] == [("0", "1"), ("0", "0.1"), ("5", "1"), ("5", "0.1")]
-    assert all(n == "2" for *_, n, _ in rows)
-    assert rows[0][2:] == rows[1][2:]  # alpha 0: no KL term, so tau changes nothing
+    assert [(a, t) for a, t, *_ in rows] == [("0", "-"), ("5", "1"), ("5", "0.1")]  # alpha 0: tau changes nothing
+    for _, _, mean, std, first, second, n, _ in rows:
+        values = np.array([float(first), float(second)])
+        assert n == "2"
+        assert abs(values.mean() - float(mean)) <= 0.0015 and abs(values.std() - float(std)) <= 0.0015
 
 
 @pytest.mark.parametrize("bad", ["1,0", "", "0.1,-1", "one", "1,,0.1"])

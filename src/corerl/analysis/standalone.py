@@ -240,6 +240,7 @@ def run_rrm_grid(
     """:func:`run_rrm` per seed (its own rollouts, labels and held-out trajectories), aggregated per (alpha, tau).
 
     Returns ``{"rows": [{"alpha", "tau", "rho_mean", "rho_std", "n", "accuracy_mean", "accuracy_std", "rhos"}],
+    one row per alpha > 0 and tau, and one for alpha = 0 (its ``tau`` None: without the KL term tau changes nothing);
     "labels": [per seed], "comparable": [per seed], "test_trajectories": [per seed]}``; the std is over seeds
     (``np.std``, as ``corerl report``).
     """
@@ -261,12 +262,14 @@ def run_rrm_grid(
     ]
     rows = []
     for kl, tau in ((kl, tau) for kl in kl_weights for tau in temperatures):
+        if kl == 0 and tau != temperatures[0]:
+            continue  # without the KL term tau changes nothing: one row, its tau None
         rhos = np.array([r["rho"][(kl, tau)]["spearman"] for r in per_seed], dtype=np.float64)
         accs = np.array([r["rho"][(kl, tau)].get("accuracy", np.nan) for r in per_seed], dtype=np.float64)
         rows.append(
             {
                 "alpha": kl,
-                "tau": tau,
+                "tau": None if kl == 0 else tau,
                 "rho_mean": float(np.mean(rhos)),
                 "rho_std": float(np.std(rhos)),
                 "n": len(rhos),
@@ -284,11 +287,14 @@ def run_rrm_grid(
 
 
 def rrm_grid_table(rows: list[dict]) -> str:
-    """Markdown table of :func:`run_rrm_grid`'s rows: alpha, tau, rho mean +- std over seeds, n, train accuracy."""
-    lines = ["| α | τ | ρ (mean ± std) | n | train accuracy |", "|---|---|---|---|---|"]
+    """Markdown table of :func:`run_rrm_grid`'s rows: alpha, tau ("-" at alpha 0), rho mean +- std over seeds and per
+    seed, n, train accuracy."""
+    lines = ["| α | τ | ρ (mean ± std) | ρ per seed | n | train accuracy |", "|---|---|---|---|---|---|"]
     for r in rows:
+        tau = "-" if r["tau"] is None else f"{r['tau']:g}"
+        per_seed = ", ".join(f"{x:.3f}" for x in r["rhos"])
         lines.append(
-            f"| {r['alpha']:g} | {r['tau']:g} | {r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} "
+            f"| {r['alpha']:g} | {tau} | {r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {per_seed} | {r['n']} "
             f"| {r['accuracy_mean']:.3f} ± {r['accuracy_std']:.3f} |"
         )
     return "\n".join(lines)
