@@ -161,7 +161,9 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
             pytest.fail("the sweep reached no mid-run state in time")
     finally:
         # Ray's workers live in the raylet's process group and outlive the driver for a moment: kill the processes
-        # holding a trial's lock first, so that the trial caught mid-run cannot finish after the check
+        # holding a trial's lock first, so that the trial caught mid-run cannot finish after the check. The driver is
+        # frozen meanwhile, so that it cannot record the workers' deaths as failed trials: it dies as kill -9 leaves it
+        os.kill(proc.pid, signal.SIGSTOP)
         _kill_lock_holders(out)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
