@@ -83,18 +83,19 @@ class TrialInterrupted(BaseException):
 @contextlib.contextmanager
 def interrupt_on_sigterm(exception: type[BaseException]):
     """Inside the block SIGTERM raises ``exception`` (only in the main thread, where Python runs handlers)."""
-    if threading.current_thread() is not threading.main_thread():
+    previous = _sigterm_handler()
+    if previous is None:
         yield
         return
 
     def handler(signum, frame):
         raise exception(f"signal {signum}")
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGTERM, handler)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)  # None: set from C
+        signal.signal(signal.SIGTERM, previous)
 
 
 class Engine(Protocol):
