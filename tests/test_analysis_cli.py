@@ -60,6 +60,31 @@ def test_a_killed_rrm_study_continues_from_its_results_file_even_after_a_torn_li
     assert len(lines) == 3 and [r["alpha"] for r in records] == [5.0, 0.0]
 
 
+def test_rrm_model_seed_retrains_on_the_same_labels_and_keeps_its_own_results(short_episodes, tmp_path, capsys):
+    import json
+
+    argv = ["rrm", "--task", "metaworld/sweep-into", "--labels", "20", "--kl-weights", "5", "--rrm.max-epochs", "1"]
+    argv += ["--rrm.members", "1", "--out", str(tmp_path)]
+
+    def run(*extra: str) -> tuple[str, str]:
+        assert main([*argv, *extra]) == 0
+        out = capsys.readouterr().out
+        return out.splitlines()[0], re.search(r"rho with true progress along expert trajectories (\S+)", out).group(1)
+
+    head, rho = run()
+    same_head, same_rho = run("--model-seed", "0")  # the default model seed is --seed: the same model
+    other_head, other_rho = run("--model-seed", "7")
+    assert same_rho == rho and other_rho != rho
+    assert head.split(" labels")[0] == other_head.split(" labels")[0]  # the same labels
+    assert other_head.endswith("reward models seeded 7")
+    cache = tmp_path / "rrm_results.jsonl"
+    records = [json.loads(line) for line in cache.read_text().splitlines()]
+    assert len(records) == 3 and len({r["setting"] for r in records}) == 3  # each kept under its own key
+    assert run("--model-seed", "7")[1] == other_rho and len(cache.read_text().splitlines()) == 3  # read back
+    assert main(["rrm", "--seeds", "0,1", "--model-seed", "3"]) == 2
+    assert "--model-seed" in capsys.readouterr().err
+
+
 def test_report_renders_table_and_png(tmp_path, capsys):
     for seed in (0, 1):
         config = apply_overrides(preset("smoke"), {"task": "metaworld/drawer-open", "seed": seed, "steps": 500})

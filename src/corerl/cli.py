@@ -94,6 +94,8 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
     taus = [residual.importance_temperature]
     if args.temperatures is not None:
         taus = _number_list(args.temperatures, "--temperatures", open_low=True)
+    if args.model_seed is not None and args.seeds is not None:
+        raise ConfigError("give --model-seed with --seed, not with --seeds")
     if args.temperatures is not None or args.seeds is not None:
         seeds = [args.seed] if args.seeds is None else _number_list(args.seeds, "--seeds", int)
         grid = run_rrm_grid(
@@ -112,11 +114,21 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
         print(rrm_grid_table(grid["rows"]))
         return
     result = run_rrm(
-        args.task, args.pairs, alphas, args.seed, teacher, residual, args.frame_size, args.episodes, out=args.out
+        args.task,
+        args.pairs,
+        alphas,
+        args.seed,
+        teacher,
+        residual,
+        args.frame_size,
+        args.episodes,
+        out=args.out,
+        model_seed=args.model_seed,
     )
+    models = "" if args.model_seed is None else f", reward models seeded {args.model_seed}"
     print(
         f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}, "
-        f"{result['test_trajectories']} held-out successful expert trajectories"
+        f"{result['test_trajectories']} held-out successful expert trajectories{models}"
     )
     for (alpha, tau), r in result["rho"].items():
         print(

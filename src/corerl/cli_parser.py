@@ -432,6 +432,14 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
         help="comma-separated seeds, each with its own rollouts and labels (instead of --seed); prints a table of "
         "rho mean +- std over them per (alpha, tau)",
     )
+    rrm.add_argument(
+        "--model-seed",
+        type=_int_at_least(0),
+        default=None,
+        metavar="K",
+        help="seed of the reward models' initialisation and minibatch order alone (default: --seed); the rollouts, "
+        "labels and held-out trajectories stay those of --seed",
+    )
     rrm.add_argument("--frame-size", type=_int_at_least(8), default=48, help="frame side the reward model consumes")
     _add_section(rrm, ResidualConfig(), "rrm.", ResidualConfig.__doc__ or "")
     bench = sub.add_parser("bench", help="benchmarks, each beside its baseline, printed as a ratio")

@@ -136,6 +136,7 @@ def run_rrm(
     test_episodes: int = 10,
     out: Path | None = None,
     temperatures: list[float] | None = None,
+    model_seed: int | None = None,
 ) -> dict:
     """Learn a residual reward per (``kl_weight``, tau) on the same labels; Spearman rho along expert trajectories.
 
@@ -143,7 +144,9 @@ def run_rrm(
     labels so far (``max_epochs`` epochs at most), as in a training run, so that a 500-label measurement has the
     training a 500-label run gives its reward model. ``queries_per_session = 0`` trains once on all labels.
     ``temperatures`` are importance temperatures tau (None = ``residual_config.importance_temperature``); the
-    results are in ``result["rho"][(kl_weight, tau)]``.
+    results are in ``result["rho"][(kl_weight, tau)]``. ``model_seed`` (None = ``seed``) seeds the reward models'
+    initialisation and minibatch order alone: the rollouts, labels and held-out trajectories stay those of ``seed``,
+    so that a few model seeds on one seed's labels separate the training's own spread from the labels'.
     """
     from corerl.analysis.reward_quality import reward_progress_spearman
     from corerl.rewards.residual import ResidualRewardModel
@@ -161,11 +164,10 @@ def run_rrm(
     if temperatures is None:
         temperatures = [residual_config.importance_temperature]
     cache = None if out is None else Path(out) / "rrm_results.jsonl"
-    setting = json.dumps(
-        [task, asdict(teacher_config), asdict(residual_config), frame_size, episodes, test_episodes, seed, len(items)],
-        sort_keys=True,
-        default=str,
-    )
+    key = [task, asdict(teacher_config), asdict(residual_config), frame_size, episodes, test_episodes, seed, len(items)]
+    if model_seed is not None:  # appended only when given: the results of earlier studies keep their key
+        key.append({"model_seed": model_seed})
+    setting = json.dumps(key, sort_keys=True, default=str)
     done = _cached_rrm(cache, setting)
     for kl, tau in ((kl, tau) for kl in kl_weights for tau in temperatures):
         if kl == 0 and (0.0, temperatures[0]) in results["rho"]:
@@ -185,7 +187,7 @@ def run_rrm(
             residual_config.max_epochs,
             residual_config.early_stop_accuracy,
             "cpu",
-            seed,
+            seed if model_seed is None else model_seed,
             importance_temperature=tau,
             augment_shift=residual_config.augment_shift,
             weight_decay=residual_config.weight_decay,
