@@ -81,6 +81,8 @@ def test_rrm_model_seed_retrains_on_the_same_labels_and_keeps_its_own_results(sh
     records = [json.loads(line) for line in cache.read_text().splitlines()]
     assert len(records) == 3 and len({r["setting"] for r in records}) == 3  # each kept under its own key
     assert run("--model-seed", "7")[1] == other_rho and len(cache.read_text().splitlines()) == 3  # read back
+    assert main([*argv, "--temperatures", "1", "--model-seed", "7"]) == 0  # the table path passes it on too
+    assert f"| 5 | 1 | {float(other_rho):.3f} ± 0.000 |" in capsys.readouterr().out
     assert main(["rrm", "--seeds", "0,1", "--model-seed", "3"]) == 2
     assert "--model-seed" in capsys.readouterr().err
 

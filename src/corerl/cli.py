@@ -99,7 +99,17 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
     if args.temperatures is not None or args.seeds is not None:
         seeds = [args.seed] if args.seeds is None else _number_list(args.seeds, "--seeds", int)
         grid = run_rrm_grid(
-            args.task, args.pairs, alphas, taus, seeds, teacher, residual, args.frame_size, args.episodes, out=args.out
+            args.task,
+            args.pairs,
+            alphas,
+            taus,
+            seeds,
+            teacher,
+            residual,
+            args.frame_size,
+            args.episodes,
+            out=args.out,
+            model_seed=args.model_seed,
         )
 
         def span(values: list[int]) -> str:

@@ -238,8 +238,10 @@ def run_rrm_grid(
     episodes: int = 20,
     test_episodes: int = 10,
     out: Path | None = None,
+    model_seed: int | None = None,
 ) -> dict:
     """:func:`run_rrm` per seed (its own rollouts, labels and held-out trajectories), aggregated per (alpha, tau).
+    ``model_seed`` (one seed only) seeds the reward models apart from the labels, as in :func:`run_rrm`.
 
     Returns ``{"rows": [{"alpha", "tau", "rho_mean", "rho_std", "n", "accuracy_mean", "accuracy_std", "rhos"}],
     one row per alpha > 0 and tau, and one for alpha = 0 (its ``tau`` None: without the KL term tau changes nothing);
@@ -259,6 +261,7 @@ def run_rrm_grid(
             test_episodes,
             out,
             temperatures=temperatures,
+            model_seed=model_seed,
         )
         for seed in seeds
     ]
