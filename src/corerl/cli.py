@@ -96,21 +96,17 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
         taus = _number_list(args.temperatures, "--temperatures", open_low=True)
     if args.model_seed is not None and args.seeds is not None:
         raise ConfigError("give --model-seed with --seed, not with --seeds")
+    study = {  # what both the single measurement and the table take
+        "teacher_config": teacher,
+        "residual_config": residual,
+        "frame_size": args.frame_size,
+        "episodes": args.episodes,
+        "out": args.out,
+        "model_seed": args.model_seed,
+    }
     if args.temperatures is not None or args.seeds is not None:
         seeds = [args.seed] if args.seeds is None else _number_list(args.seeds, "--seeds", int)
-        grid = run_rrm_grid(
-            args.task,
-            args.pairs,
-            alphas,
-            taus,
-            seeds,
-            teacher,
-            residual,
-            args.frame_size,
-            args.episodes,
-            out=args.out,
-            model_seed=args.model_seed,
-        )
+        grid = run_rrm_grid(args.task, args.pairs, alphas, taus, seeds, **study)
 
         def span(values: list[int]) -> str:
             return f"{min(values)}" if min(values) == max(values) else f"{min(values)}-{max(values)}"
@@ -123,18 +119,7 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
         print(_residual_settings(residual, args.frame_size))
         print(rrm_grid_table(grid["rows"]))
         return
-    result = run_rrm(
-        args.task,
-        args.pairs,
-        alphas,
-        args.seed,
-        teacher,
-        residual,
-        args.frame_size,
-        args.episodes,
-        out=args.out,
-        model_seed=args.model_seed,
-    )
+    result = run_rrm(args.task, args.pairs, alphas, args.seed, **study)
     models = "" if args.model_seed is None else f", reward models seeded {args.model_seed}"
     print(
         f"{args.task}: {result['labels']} labels ({result['comparable']} comparable), teacher {teacher.teacher}, "
