@@ -1,0 +1,22 @@
+import numpy as np
+
+
+def reward_function(observation, action, target_pos):
+    first_obj_pos = observation[4:7]
+    hand_pos = observation[0:3]
+    first_obj_pos_to_target_pos_temperature = 0.2854
+    first_obj_pos_to_target_pos_weight = 0.2270
+    first_obj_pos_to_target_pos = first_obj_pos_to_target_pos_weight * np.exp(-np.linalg.norm(first_obj_pos - target_pos) / first_obj_pos_to_target_pos_temperature)
+    hand_pos_to_first_obj_pos_y_temperature = 0.4310
+    hand_pos_to_first_obj_pos_y_weight = 0.0249
+    hand_pos_to_first_obj_pos_y = hand_pos_to_first_obj_pos_y_weight * np.exp(-np.abs(hand_pos[1] - first_obj_pos[1]) / hand_pos_to_first_obj_pos_y_temperature)
+    hand_pos_to_target_pos_temperature = 0.0486
+    hand_pos_to_target_pos_weight = 0.1159
+    hand_pos_to_target_pos = hand_pos_to_target_pos_weight * np.exp(-np.linalg.norm(hand_pos - target_pos) / hand_pos_to_target_pos_temperature)
+    gripper_open_weight = 0.0295
+    gripper_open = gripper_open_weight * np.clip(observation[3], 0.0, 1.0)
+    hand_pos_to_first_obj_pos_temperature = 0.5237
+    hand_pos_to_first_obj_pos_weight = 0.1023
+    hand_pos_to_first_obj_pos = hand_pos_to_first_obj_pos_weight * np.exp(-np.linalg.norm(hand_pos - first_obj_pos) / hand_pos_to_first_obj_pos_temperature)
+    total = first_obj_pos_to_target_pos + hand_pos_to_first_obj_pos_y + hand_pos_to_target_pos + gripper_open + hand_pos_to_first_obj_pos
+    return total, {"first_obj_pos_to_target_pos": first_obj_pos_to_target_pos, "hand_pos_to_first_obj_pos_y": hand_pos_to_first_obj_pos_y, "hand_pos_to_target_pos": hand_pos_to_target_pos, "gripper_open": gripper_open, "hand_pos_to_first_obj_pos": hand_pos_to_first_obj_pos}
