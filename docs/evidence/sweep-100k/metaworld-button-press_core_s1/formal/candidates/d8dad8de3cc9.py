@@ -1,0 +1,16 @@
+import numpy as np
+
+
+def reward_function(observation, action, target_pos):
+    first_obj_pos = observation[4:7]
+    hand_pos = observation[0:3]
+    hand_pos_to_first_obj_pos_y_temperature = 0.2770
+    hand_pos_to_first_obj_pos_y_weight = 0.4702
+    hand_pos_to_first_obj_pos_y = hand_pos_to_first_obj_pos_y_weight * np.exp(-np.abs(hand_pos[1] - first_obj_pos[1]) / hand_pos_to_first_obj_pos_y_temperature)
+    hand_pos_to_target_pos_temperature = 0.0353
+    hand_pos_to_target_pos_weight = 0.0008
+    hand_pos_to_target_pos = hand_pos_to_target_pos_weight * np.exp(-np.linalg.norm(hand_pos - target_pos) / hand_pos_to_target_pos_temperature)
+    gripper_open_weight = 0.0288
+    gripper_open = gripper_open_weight * np.clip(observation[3], 0.0, 1.0)
+    total = hand_pos_to_first_obj_pos_y + hand_pos_to_target_pos + gripper_open
+    return total, {"hand_pos_to_first_obj_pos_y": hand_pos_to_first_obj_pos_y, "hand_pos_to_target_pos": hand_pos_to_target_pos, "gripper_open": gripper_open}
