@@ -505,6 +505,26 @@ def test_report_pools_the_update_paths_and_fills_settings_added_since_a_run_unle
     assert "report --by sac.updat: no run has this setting" in capsys.readouterr().err
 
 
+def test_report_lists_every_run_with_its_whole_curve_in_task_row_and_seed_order(tmp_path, capsys):
+    _fake_run(tmp_path / "s1", 1, 1.0, progress=0.93)
+    _fake_run(tmp_path / "s0", 0, 0.3, progress=0.25)
+    summary = json.loads((tmp_path / "s1" / "summary.json").read_text())
+    summary["eval_curve"] = [
+        {"step": step, "success": success, "return": 1.0, "progress": 0.93}
+        for step, success in ((500, 0.0), (1000, 0.4), (1500, 1.0))
+    ]
+    summary["wall_hours"] = 1.234
+    (tmp_path / "s1" / "summary.json").write_text(json.dumps(summary))
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out.split("**Per run**")[1].splitlines()
+    rows = [line for line in out if line.startswith("| ") and "RRM" in line]
+    task = summary["task"].split("/")[-1]
+    assert rows == [
+        f"| {task} | RRM | 0 | 500 | 30 | 30 | 0.25 | 10 | 0.00 |",
+        f"| {task} | RRM | 1 | 500 to 1,500 every 500 | 0/40/100 | 100 | 0.93 | 10 | 1.23 |",
+    ]
+
+
 def test_iqm_and_its_stratified_bootstrap_interval():
     from scipy.stats import trim_mean
 

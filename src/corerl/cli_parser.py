@@ -473,7 +473,8 @@ def build_parser(preset_name: str = DEFAULT_PRESET) -> argparse.ArgumentParser:
     _add_sweep(sub)
     report = sub.add_parser(
         "report",
-        help="paper-style tables (mean ± std, IQM with 95% CI, steps to 80%, feedback and cost) and learning curves",
+        help="paper-style tables (mean ± std, IQM with 95% CI, steps to 80%, feedback and cost), one row per run, "
+        "and learning curves",
     )
     report.add_argument("run_dirs", type=Path, nargs="+", help="run folders, a sweep folder, or folders holding runs")
     report.add_argument(

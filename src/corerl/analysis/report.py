@@ -205,7 +205,7 @@ def _steps_text(g: Group) -> str:
 
 def tables(groups: list[Group]) -> str:
     """Markdown: Table 1 (mean ± std and IQM with 95 % CI per task), final task progress, steps to 80 %, Table 3
-    and Table 4."""
+    and Table 4, then one row per run."""
     tasks, rows, cells = _cells(groups)
     short = [t.split("/")[-1] for t in tasks]
     success_tasks = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
@@ -260,7 +260,48 @@ def tables(groups: list[Group]) -> str:
             f"{mean('tokens'):.0f} | {mean('cost_usd'):.4f} | {mean('wall_hours'):.3f} | "
             f"{mean('env_steps_total', 'steps'):,.0f} |"
         )
-    return "\n".join(out)
+    return "\n".join(out + ["", *per_run_table(groups)])
+
+
+def per_run_table(groups: list[Group]) -> list[str]:
+    """Markdown lines: one row per run (task, then the tables' row order, then seed) with its whole evaluation
+    curve, its best evaluation, its final task progress, its labels and its hours."""
+    out = [
+        "**Per run**: every evaluation in order (success % on MetaWorld, episode reward on the deformable tasks), "
+        "the best of them, the final task progress (ground truth), labels and hours",
+        "",
+        "| task | method | seed | evaluations at | per evaluation | best | final progress | labels | hours |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    tasks, rows, cells = _cells(groups)
+    for task in tasks:
+        for row in rows:
+            if (row, task) not in cells:
+                continue
+            group = cells[(row, task)]
+            for run in sorted(group.runs, key=lambda r: r["summary"]["seed"]):
+                summary = run["summary"]
+                curve = summary.get("eval_curve") or []
+                values = [p["return"] if group.metric == "return" else 100 * p["success"] for p in curve]
+                shown = "/".join(f"{v:.1f}" if group.metric == "return" else f"{v:.0f}" for v in values) or "-"
+                best = (f"{max(values):.1f}" if group.metric == "return" else f"{max(values):.0f}") if values else "-"
+                progress = curve[-1].get("progress") if curve else None
+                out.append(
+                    f"| {task.split('/')[-1]} | {row} | {summary['seed']} | {_eval_steps([p['step'] for p in curve])} "
+                    f"| {shown} | {best} | {'-' if progress is None else f'{progress:.2f}'} "
+                    f"| {summary.get('labels') or 0} | {float(summary.get('wall_hours') or 0):.2f} |"
+                )
+    return out
+
+
+def _eval_steps(steps: list[int]) -> str:
+    """``10,000 to 100,000 every 10,000`` for evenly spaced evaluations, else the steps listed."""
+    if not steps:
+        return "-"
+    gaps = {b - a for a, b in zip(steps, steps[1:], strict=False)}
+    if len(steps) > 2 and len(gaps) == 1:
+        return f"{steps[0]:,} to {steps[-1]:,} every {gaps.pop():,}"
+    return ", ".join(f"{s:,}" for s in steps)
 
 
 def table(runs: list[dict], by: tuple[str, ...] = ()) -> str:
