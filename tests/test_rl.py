@@ -1,5 +1,6 @@
 import copy
 import dataclasses
+import io
 
 import numpy as np
 import pytest
@@ -50,6 +51,21 @@ def test_buffer_state_round_trip():
     other.load_state_dict(buf.state_dict())
     assert (other.pos, other.size) == (buf.pos, buf.size)
     assert torch.equal(other.rewards, buf.rewards) and torch.equal(other.next_obs, buf.next_obs)
+
+
+def test_a_saved_buffer_holds_only_its_filled_part():
+    frames = (48, 48, 3)
+    buf = ReplayBuffer(10_000, 3, 2, ("env_dense",), CPU, torch.Generator().manual_seed(0), frame_shape=frames)
+    for i in range(100):
+        frame = np.full(frames, i, dtype=np.uint8)
+        buf.add(np.zeros(3), np.zeros(2), np.zeros(3), False, {"env_dense": 0.0}, 0, frame=frame)
+    out = io.BytesIO()
+    torch.save(buf.state_dict(), out)
+    per_step = 48 * 48 * 3 + 4 * (3 + 3 + 2 + 1 + 1) + 8 + 4  # frame, floats, episode, progress
+    assert out.tell() < 100 * per_step + 50_000  # not the 10,000-step capacity (69 MB of frames)
+    other = ReplayBuffer(10_000, 3, 2, ("env_dense",), CPU, torch.Generator().manual_seed(0), frame_shape=frames)
+    other.load_state_dict(torch.load(io.BytesIO(out.getvalue()), weights_only=False))
+    assert other.size == 100 and int(other.frames[99, 0, 0, 0]) == 99 and int(other.frames[100].sum()) == 0
 
 
 def test_ensemble_matches_a_loop_over_members():

@@ -159,14 +159,18 @@ class ReplayBuffer:
             self.rewards[idx, col] = fn(idx).to(self.rewards.dtype)
 
     def state_dict(self) -> dict:
-        """All stored data (only the filled part)."""
+        """All stored data (only the filled part: tensors are copied, since saving a view saves all its storage)."""
         n = self.size
+
+        def filled(t: torch.Tensor) -> torch.Tensor:
+            return t[:n].to("cpu", copy=True)
+
         state = {
-            "obs": self.obs[:n].cpu(),
-            "next_obs": self.next_obs[:n].cpu(),
-            "action": self.action[:n].cpu(),
-            "rewards": self.rewards[:n].cpu(),
-            "not_done": self.not_done[:n].cpu(),
+            "obs": filled(self.obs),
+            "next_obs": filled(self.next_obs),
+            "action": filled(self.action),
+            "rewards": filled(self.rewards),
+            "not_done": filled(self.not_done),
             "episode": self.episode[:n].copy(),
             "progress": self.progress[:n].copy(),
             "pos": self.pos,
@@ -175,7 +179,7 @@ class ReplayBuffer:
             "episode_states": dict(self.episode_states),
         }
         if self.frames is not None:
-            state["frames"] = self.frames[:n].cpu()
+            state["frames"] = filled(self.frames)
         if self.sim_states is not None:
             state["sim_states"] = self.sim_states[:n].copy()
         return state
