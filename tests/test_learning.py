@@ -4,6 +4,9 @@ Each pins the one seed whose measured run reached the level: they prove that a m
 most seeds learn (docs/results.md has every seed). Evidence about learning is a multi-seed table.
 """
 
+import json
+from pathlib import Path
+
 import pytest
 
 from corerl.config import apply_overrides, preset
@@ -50,17 +53,33 @@ def test_env_dense_seed2_reproduces_its_measured_drawer_open_success(tmp_path):
     assert _best_success_within_200k("env-dense", tmp_path / "run", seed=2, start="metaworld") >= 0.8
 
 
-@pytest.mark.slow
-@pytest.mark.skip(reason="seed 1 was measured before F_c stopped using ground truth; re-measure it (docs/results.md)")
-def test_core_seed1_reproduces_its_measured_drawer_open_success(tmp_path):
-    """Pinned seed (reproducibility, not learning): CoRe seed 1 reached 90 % at 150k.
+EVIDENCE = Path(__file__).resolve().parents[1] / "docs" / "evidence" / "sweep-100k"
 
-    Measured before F_c stopped breaking ties with ground-truth progress and before each reward module got its own
-    random stream (2026-12-16): those change the run, so this seed has to be measured again.
+
+@pytest.mark.slow
+def test_core_seed1_reproduces_its_measured_button_press_curve(tmp_path):
+    """Pinned seed (reproducibility, not learning): CoRe seed 1 of the 100k sweep, button-press, to 50k steps.
+
+    The run is rebuilt from the archived trial's own ``config.json`` (the honest teacher, the offline proposer, the
+    paper's start state), so the test repeats exactly what the sweep ran. Its evaluation success at 10k ... 50k was
+    0 / 50 / 40 / 70 / 100 % (docs/results.md has all 3 seeds; seed 0 ended at 70 %). F_c's 4 candidates of 19,000
+    steps each run first, so this takes about 50 minutes on one core.
     """
-    # Seed 1 reached 90 % at 150k (then fell back: 0.0 at 160k). Seed 0 peaked at 10 % by 150k; seed 2 was at 0 %
-    # when stopped at 127k (docs/results.md).
-    assert _best_success_within_200k("core", tmp_path / "run", seed=1) >= 0.8
+    from corerl.config import from_dict
+
+    trial = EVIDENCE / "metaworld-button-press_core_s1"
+    config = from_dict(json.loads((trial / "config.json").read_text()))
+    config = apply_overrides(config, {"checkpoint_every": 50_000, "video": False, "progress_bar": False})
+    measured = json.loads((trial / "summary.json").read_text())["eval_curve"][:5]
+
+    trainer = Trainer(config, tmp_path / "run")
+    trainer.run(until=50_000)
+
+    assert (
+        [(step, success) for step, success, _ in trainer.eval_history]
+        == [(point["step"], point["success"]) for point in measured]
+        == [(10_000, 0.0), (20_000, 0.5), (30_000, 0.4), (40_000, 0.7), (50_000, 1.0)]
+    )
 
 
 @pytest.mark.slow
