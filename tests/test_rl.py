@@ -307,6 +307,25 @@ def test_the_wall_split_counts_nested_parts_once():
     assert restored.split(0.1) == parts
 
 
+def test_a_checkpoint_inside_open_parts_keeps_their_time_so_far(monkeypatch):
+    import corerl.timing
+    from corerl.timing import WallSplit
+
+    clock = [0.0]
+    monkeypatch.setattr(corerl.timing.time, "perf_counter", lambda: clock[0])
+    split = WallSplit()
+    with split("initial search"):
+        clock[0] = 2.0
+        with split("update"):
+            clock[0] = 3.0
+        clock[0] = 4.0
+        with split("update"):
+            clock[0] = 4.5
+            state = split.state_dict()  # killed here: 4.5 s of search, 1.5 of them updates
+    assert state == {"initial search": 3.0, "update": 1.5}
+    assert split.state_dict() == {"initial search": 3.0, "update": 1.5}  # the live split is unchanged by saving
+
+
 def test_adam_step_equals_the_optimisers_own_steps():
     from corerl.rl.fused import adam_step
 

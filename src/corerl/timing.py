@@ -39,8 +39,14 @@ class WallSplit:
         return {k: round(v, 2) for k, v in parts.items()}
 
     def state_dict(self) -> dict:
-        """The seconds so far."""
-        return dict(self.seconds)
+        """The seconds so far, the open parts' time up to now included (a checkpoint inside the initial search)."""
+        seconds = dict(self.seconds)
+        now, inner = time.perf_counter(), 0.0
+        for part, start, nested in reversed(self._open):
+            total = now - start
+            seconds[part] = seconds.get(part, 0.0) + total - nested - inner
+            inner = total
+        return seconds
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`."""
