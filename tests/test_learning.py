@@ -63,7 +63,7 @@ def test_core_seed1_reproduces_its_measured_button_press_curve(tmp_path):
     The run is rebuilt from the archived trial's own ``config.json`` (the honest teacher, the offline proposer, the
     paper's start state), so the test repeats exactly what the sweep ran. Its evaluation success at 10k ... 50k was
     0 / 50 / 40 / 70 / 100 % (docs/results.md has all 3 seeds; seed 0 ended at 70 %). F_c's 4 candidates of 19,000
-    steps each run first, so this takes about 50 minutes on one core.
+    steps each run first, so this takes about 50 minutes on one core (48 min 47 s measured, 2026-12-18).
     """
     from corerl.config import from_dict
 
