@@ -279,12 +279,13 @@ def per_run_table(groups: list[Group]) -> list[str]:
             if (row, task) not in cells:
                 continue
             group = cells[(row, task)]
+            number = "{:.1f}" if group.metric == "return" else "{:.0f}"
             for run in sorted(group.runs, key=lambda r: r["summary"]["seed"]):
                 summary = run["summary"]
                 curve = summary.get("eval_curve") or []
                 values = [p["return"] if group.metric == "return" else 100 * p["success"] for p in curve]
-                shown = "/".join(f"{v:.1f}" if group.metric == "return" else f"{v:.0f}" for v in values) or "-"
-                best = (f"{max(values):.1f}" if group.metric == "return" else f"{max(values):.0f}") if values else "-"
+                shown = "/".join(number.format(v) for v in values) or "-"
+                best = number.format(max(values)) if values else "-"
                 progress = curve[-1].get("progress") if curve else None
                 out.append(
                     f"| {task.split('/')[-1]} | {row} | {summary['seed']} | {_eval_steps([p['step'] for p in curve])} "
