@@ -82,8 +82,7 @@ class FusedUpdate:
 
             # critics over [(obs, action); (obs, pi_action)]
             layers = list(critic.net.layers)
-            x = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, pi_action], -1)])
-            c_acts = _ensemble_forward(x, layers, ws, "critic")
+            c_acts = _critic_forward(batch.obs, torch.cat([batch.action, pi_action]), layers, ws)
             q_all = c_acts[-1].squeeze(-1)  # [E, 2B]
             q, q_pi_members = q_all[:, :b], q_all[:, b:]
             q_pi, chosen = q_pi_members.min(0)
@@ -92,11 +91,8 @@ class FusedUpdate:
             entropy_gap = (-pi_log_prob - sac.target_entropy).mean()  # d alpha_loss / d log_alpha = alpha * this
             alpha_loss = alpha * entropy_gap
 
-            # d/d q_all: the critic loss on the first B rows, -1/B on the chosen member of the actor loss's rows
-            dq = torch.zeros_like(q_all)
-            dq[:, :b] = (2.0 / b) * (q - target_q)
-            dq[:, b:].scatter_(0, chosen.unsqueeze(0), -1.0 / b)
-            d_action = _ensemble_backward(c_acts, layers, dq.unsqueeze(-1), b, sac.obs_dim, ws)  # [B, act]
+            # d/dq: the critic loss on the first B rows; -1/B on the chosen member of each of the actor loss's rows
+            d_action = _critic_backward(c_acts, layers, (2.0 / b) * (q - target_q), chosen, -1.0 / b, sac.obs_dim, ws)
 
             # through the squashed Gaussian of the actor loss's rows
             a, p_std, p_eps, p_t = pi_action, std[b:], eps[b:], t[b:]
@@ -154,34 +150,92 @@ def _mlp_backward(acts: list[torch.Tensor], linears: list[nn.Linear], d: torch.T
             d = _threshold_backward_out(up, acts[i], 0, grad_input=ws(f"actor_d{i}", up.shape, d))
 
 
-def _ensemble_forward(x: torch.Tensor, layers, ws: _Workspace, tag: str) -> list[torch.Tensor]:
-    """``x`` ``[N, in]`` shared by the members; returns ``[x, relu(h1), ..., out]``, each ``[E, N, *]``."""
+def _ensemble_forward(
+    x: torch.Tensor, layers, ws: _Workspace, tag: str, first: torch.Tensor | None = None
+) -> list[torch.Tensor]:
+    """``x`` ``[N, in]`` shared by the members; returns ``[x, relu(h1), ..., out]``, each ``[E, N, *]``. With
+    ``first`` (``[E, N, in]``, one input per member) ``layers`` continue from it instead.
+
+    A one-unit output layer (a Q-value) is one matrix-vector product per member: as a batched matmul with a
+    width-1 right operand it runs at a tenth of the speed on a CPU.
+    """
     members = layers[0].weight.shape[0]
-    acts = [x.unsqueeze(0).expand(members, -1, -1)]
+    acts = [x.unsqueeze(0).expand(members, -1, -1) if first is None else first]
+    offset = 0 if first is None else 1  # layers already applied (``first``: their output, [E, N, *])
     for i, layer in enumerate(layers):
-        shape = (members, len(x), layer.weight.shape[2])
-        h = torch.baddbmm(layer.bias, acts[-1], layer.weight, out=ws(f"{tag}{i}", shape, x))
-        acts.append(h.relu_() if i < len(layers) - 1 else h)
+        shape = (members, acts[0].shape[1], layer.weight.shape[2])
+        out = ws(f"{tag}{i + offset}", shape, x)
+        if shape[2] == 1:
+            for e in range(members):
+                torch.addmv(layer.bias[e, 0], acts[-1][e], layer.weight[e, :, 0], out=out[e, :, 0])
+        else:
+            torch.baddbmm(layer.bias, acts[-1], layer.weight, out=out)
+        acts.append(out.relu_() if i < len(layers) - 1 else out)
     return acts
 
 
-def _ensemble_backward(acts, layers, d: torch.Tensor, rows: int, obs_dim: int, ws: _Workspace) -> torch.Tensor:
-    """Weight gradients from the first ``rows`` rows, and the gradient of the later rows' action inputs.
-
-    ``d``: ``[E, N, 1]``, the gradient of the output. Returns ``[N - rows, act_dim]``, summed over members.
+def _critic_forward(obs: torch.Tensor, actions: torch.Tensor, layers, ws: _Workspace) -> list[torch.Tensor]:
+    """:func:`_ensemble_forward` over ``[(obs, actions[:B]); (obs, actions[B:])]``, the observations' part of the
+    first layer computed once for both halves. ``acts[0]`` holds the first half's inputs only (all the backward uses).
     """
+    members, b, n_obs = layers[0].weight.shape[0], len(obs), obs.shape[1]
+    first = layers[0]
+    x_obs = obs.unsqueeze(0).expand(members, -1, -1)
+    width = first.weight.shape[2]
+    h_obs = torch.baddbmm(first.bias, x_obs, first.weight[:, :n_obs], out=ws("critic_obs", (members, b, width), obs))
+    h = torch.bmm(
+        actions.unsqueeze(0).expand(members, -1, -1),
+        first.weight[:, n_obs:],
+        out=ws("critic0", (members, 2 * b, width), obs),
+    )
+    h.view(members, 2, b, width).add_(h_obs.unsqueeze(1)).relu_()
+    x = torch.cat([obs, actions[:b]], -1).unsqueeze(0).expand(members, -1, -1)
+    return [x, *_ensemble_forward(h[0], layers[1:], ws, "critic", first=h)]
+
+
+def _critic_backward(acts, layers, d_q, chosen: torch.Tensor, d_chosen: float, obs_dim: int, ws: _Workspace):
+    """Weight gradients of the critic loss, and the actor loss's gradient with respect to its actions.
+
+    ``acts``: :func:`_ensemble_forward`'s ``[x, h1, ..., q]`` over ``2B`` rows, the critic loss's first, then the
+    actor loss's. ``d_q`` ``[E, B]``: the critic loss's gradient of each member's Q; ``chosen`` ``[B]``: the member
+    whose Q is the minimum of each actor-loss row, ``d_chosen`` the actor loss's gradient of that Q. An actor-loss
+    row is back-propagated through its chosen member only (through the other its gradient is 0), which leaves a
+    quarter of the backward's hidden-layer FLOPs out. Returns ``[B, act_dim]``.
+    """
+    members, b = d_q.shape
+    picks = [torch.nonzero(chosen == e).squeeze(1) for e in range(members)]  # actor-loss rows by chosen member
+    d = d_q.unsqueeze(-1)  # [E, B, out] over the critic loss's rows
+    d_pi: list[torch.Tensor | None] = [None] * members  # [k_e, out] over member e's actor-loss rows
     for i in range(len(layers) - 1, -1, -1):
-        layer = layers[i]
-        torch.bmm(acts[i][:, :rows].transpose(1, 2), d[:, :rows], out=layer.weight.grad)
-        torch.sum(d[:, :rows], 1, keepdim=True, out=layer.bias.grad)
-        if i:
-            shape = (d.shape[0], d.shape[1], layer.weight.shape[1])
-            if d.shape[2] == 1:  # the output layer: an outer product, not a matmul
-                up = torch.mul(d, layer.weight.transpose(1, 2), out=ws(f"critic_up{i}", shape, d))
+        layer, h = layers[i], acts[i]
+        if d.shape[2] == 1:  # a one-unit layer: matrix-vector products (see _ensemble_forward)
+            for e in range(members):
+                torch.mv(h[e, :b].t(), d[e, :, 0], out=layer.weight.grad[e, :, 0])
+        else:
+            torch.bmm(h[:, :b].transpose(1, 2), d, out=layer.weight.grad)
+        torch.sum(d, 1, keepdim=True, out=layer.bias.grad)
+        if not i:
+            break
+        shape = (members, b, layer.weight.shape[1])
+        w_t = layer.weight.transpose(1, 2)
+        if d.shape[2] == 1:  # the output layer: an outer product, not a matmul
+            up = torch.mul(d, w_t, out=ws(f"critic_up{i}", shape, d))
+        else:
+            up = torch.bmm(d, w_t, out=ws(f"critic_up{i}", shape, d))
+        d = _threshold_backward_out(up, h[:, :b], 0, grad_input=ws(f"critic_d{i}", shape, d))
+        for e, rows in enumerate(picks):
+            k = len(rows)
+            h_e = torch.index_select(h[e, b:], 0, rows, out=ws(f"pick_h{i}_{e}", (b, shape[2]), d)[:k])
+            out = ws(f"pick_up{i}_{e}", (b, shape[2]), d)[:k]
+            if d_pi[e] is None:  # the output layer: every picked row's gradient is d_chosen
+                torch.mul(w_t[e].expand(k, -1), d_chosen, out=out)
             else:
-                up = torch.bmm(d, layer.weight.transpose(1, 2), out=ws(f"critic_up{i}", shape, d))
-            d = _threshold_backward_out(up, acts[i], 0, grad_input=ws(f"critic_d{i}", shape, d))
-    return torch.bmm(d[:, rows:], layers[0].weight[:, obs_dim:].transpose(1, 2)).sum(0)
+                torch.mm(d_pi[e], w_t[e], out=out)
+            d_pi[e] = _threshold_backward_out(out, h_e, 0, grad_input=ws(f"pick_d{i}_{e}", (b, shape[2]), d)[:k])
+    d_action = torch.zeros(b, layers[0].weight.shape[1] - obs_dim, dtype=d_q.dtype, device=d_q.device)
+    for e, rows in enumerate(picks):
+        d_action.index_add_(0, rows, d_pi[e] @ layers[0].weight[e, obs_dim:].t())
+    return d_action
 
 
 def adam_step(optimizers: list[torch.optim.Optimizer]) -> None:

@@ -88,7 +88,9 @@ class TanhGaussianActor(nn.Module):
         self.log_std_max = log_std_max
 
     def _mean_log_std(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        hidden = self.net[1:-1](full_precision(self.net[0], obs))
+        hidden = full_precision(self.net[0], obs)
+        for i in range(1, len(self.net) - 1):  # (slicing a Sequential builds a new module on every call)
+            hidden = self.net[i](hidden)
         mean, log_std = full_precision(self.net[-1], hidden).chunk(2, dim=-1)
         log_std = torch.tanh(log_std)  # squash into [min, max] as BPref/PEBBLE
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
