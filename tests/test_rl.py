@@ -8,7 +8,7 @@ import torch
 
 from corerl.config import SACConfig
 from corerl.rl.buffer import ReplayBuffer
-from corerl.rl.networks import EnsembleMLP
+from corerl.rl.networks import EnsembleMLP, TanhGaussianActor
 from corerl.rl.sac import SAC
 
 CPU = torch.device("cpu")
@@ -370,3 +370,11 @@ def test_adam_step_equals_the_optimisers_own_steps():
         for p, q in zip(net.parameters(), ref.parameters(), strict=True):
             assert torch.equal(p, q)
     assert optims[0].state_dict()["state"][0]["step"] == 4  # the optimiser's own state moved on
+
+
+def test_acting_draws_the_action_sample_would_with_the_same_noise():
+    actor = TanhGaussianActor(6, 3, 2, 32, -5.0, 2.0)
+    obs, noise = torch.randn(7, 6), torch.randn(7, 3)
+    expected, _ = actor.sample(obs, noise)
+    torch.testing.assert_close(actor.action(obs, noise), expected, rtol=0, atol=0)
+    assert actor.action(obs, noise).abs().max() < 1.0

@@ -167,9 +167,16 @@ def _cmd_bench(args: argparse.Namespace) -> None:
         from corerl.bench_sac import bench_sac, format_sac, json_rows
 
         threads = (args.threads,) if args.threads else (1, 2)
-        result = bench_sac(**task, **steps, threads=threads)
+        learners = {"learners": args.learners} if args.learners else {}
+        result = bench_sac(**task, **steps, threads=threads, repeats=args.repeats, **learners)
         result["machine"] = machine_info()
         print(json_rows(result) if args.json else format_sac(result))
+        return
+    if args.what == "profile":
+        from corerl.bench_profile import bench_profile, format_profile
+
+        result = bench_profile(**task, **steps, threads=args.threads or 1)
+        print(json.dumps(result, indent=2) if args.json else format_profile(result))
         return
     result = {
         "overhead": lambda: bench.bench_overhead(threads=args.threads or 2, **task, **steps),

@@ -84,7 +84,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
         if action.help and len(lead) > self._max_help_position and action.nargs != argparse.PARSER:
             column = min(self._action_max_length + 2, self._max_help_position)
             words = " ".join(self._expand_help(action).split())
-            first = textwrap.wrap(words, self._width - len(lead), break_on_hyphens=False)[:1]
+            first = textwrap.wrap(words, max(self._width - len(lead), 1), break_on_hyphens=False)[:1]
             if first and len(first[0]) >= 20:  # room enough beside the flag
                 rest = self._split_lines(words[len(first[0]) :], self._width - column)
                 return "".join([lead + first[0] + "\n", *(" " * column + line + "\n" for line in rest)])
@@ -110,6 +110,18 @@ def _command(sub, name: str, summary: str, description: str | None = None, **kwa
     text = description or summary[0].upper() + summary[1:] + "."
     kwargs.setdefault("formatter_class", _Formatter)
     return sub.add_parser(name, help=summary.replace("%", "%%"), description=_wrap(text, ""), **kwargs)
+
+
+def _learners(text: str) -> tuple[str, ...]:
+    from corerl.bench_sac import LEARNERS
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in LEARNERS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown learner(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(LEARNERS)}"
+        )
+    return names
 
 
 def _int_at_least(low: int):
@@ -658,32 +670,55 @@ def build_parser(
         "bench",
         "benchmarks, each beside its baseline, printed as a ratio",
         "Benchmarks, each beside its baseline, printed with the ratio: sac (the update vs Stable-Baselines3's), "
+        "profile (where one SAC step's time goes, each part beside its matmul FLOPs at this CPU's matmul rate), "
         "overhead (the loop around it), relabel, render, reward-model, memory, layout (concurrent single-thread "
         "runs vs one run on every thread) and learning (env-dense SAC on drawer-open, corerl vs SB3; the bench "
         "extra).",
     )
     bench.add_argument(
         "what",
-        choices=["sac", "overhead", "relabel", "render", "reward-model", "memory", "frames", "learning", "layout"],
+        choices=[
+            "sac",
+            "profile",
+            "overhead",
+            "relabel",
+            "render",
+            "reward-model",
+            "memory",
+            "frames",
+            "learning",
+            "layout",
+        ],
         help="which benchmark",
     )
     bench.add_argument(
         "--steps",
         type=_int_at_least(1),
         default=None,
-        help="env steps (sac 3000, overhead 6000, frames 4000, layout 4000 per run, learning 200k), transitions "
-        "(relabel 500k) or run length (memory)",
+        help="env steps (sac 2000, profile 1000, overhead 6000, frames 4000, layout 4000 per run, learning 200k), "
+        "transitions (relabel 500k) or run length (memory)",
     )
     bench.add_argument(
-        "--task", default=None, help="task (sac, render: sweep-into; overhead, frames, layout, learning: drawer-open)"
+        "--task",
+        default=None,
+        help="task (sac, profile, render: sweep-into; overhead, frames, layout, learning: drawer-open)",
     )
     bench.add_argument(
         "--threads",
         type=_int_at_least(1),
         default=None,
-        help="torch threads (overhead, reward-model: default 2; sac: only this count instead of 1 and 2)",
+        help="torch threads (overhead, reward-model: default 2; profile: 1; sac: only this count instead of 1 and 2)",
     )
-    bench.add_argument("--json", action="store_true", help="sac: print the rows as a JSON list")
+    bench.add_argument("--json", action="store_true", help="sac, profile: print the result as JSON")
+    bench.add_argument(
+        "--repeats", type=_int_at_least(1), default=3, help="sac: runs per learner, taking turns (default 3)"
+    )
+    bench.add_argument(
+        "--learners",
+        type=_learners,
+        default=None,
+        help="sac: comma-separated subset of corerl,corerl-autograd,sb3,sbx (default: all)",
+    )
     bench.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of both learners (learning)")
     bench.add_argument(
         "--eval-every", type=_int_at_least(1), default=10_000, help="steps between evaluations (learning)"

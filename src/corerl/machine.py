@@ -31,6 +31,21 @@ def cpu_model() -> str:
     return _cpuinfo_line("model name") or platform.processor() or "unknown"
 
 
+SIMD_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
+"""The CPU features that decide a float32 or bf16 matmul's speed, named beside the model in every benchmark row."""
+
+
+def cpu_simd() -> list[str]:
+    """Which of :data:`SIMD_FLAGS` this CPU has (``/proc/cpuinfo``'s flags)."""
+    flags = set((_cpuinfo_line("flags") or "").split())
+    return [f for f in SIMD_FLAGS if f in flags]
+
+
+def cpu_name() -> str:
+    """The CPU's model with its matmul features, e.g. ``AMD EPYC (avx2)``: what names a benchmark figure."""
+    return f"{cpu_model()} ({', '.join(cpu_simd()) or 'no AVX2'})"
+
+
 def machine_info() -> dict:
     """The machine that ran a command (sweep manifests, ``corerl bench``): host, CPU model, AMX, cores, versions."""
     import torch
@@ -38,6 +53,7 @@ def machine_info() -> dict:
     return {
         "host": socket.gethostname(),
         "cpu": cpu_model(),
+        "simd": cpu_simd(),
         "amx": cpu_has_amx(),
         "cpus": os.cpu_count(),
         "platform": platform.platform(),

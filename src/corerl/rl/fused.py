@@ -6,9 +6,12 @@ float tolerance), computed differently:
 - the actor runs once over ``[next_obs; obs]`` (the target's next actions and the actor loss's actions share its
   weights), and the critics run once over ``[(obs, action); (obs, actor's action)]``: one matmul of 2B rows per layer
   instead of two of B;
+- the observations' share of the critics' first layer is computed once for both halves of those rows;
 - the backward pass is written out: weight gradients only from the rows whose loss trains those weights (the
   critic loss's rows for the critics, the actor loss's rows for the actor), input gradients only where a loss needs
-  them (the critic's action columns for the actor loss), ReLU masks from the saved activations;
+  them (the critic's action columns for the actor loss, through the one critic each row's minimum chose), ReLU
+  masks from the saved activations;
+- the one-unit output layers (Q-values) are matrix-vector products, not width-1 matmuls;
 - gradients go straight into the parameters' ``.grad`` buffers, which the (fused) Adam optimisers then step.
 
 Derivatives used for the squashed Gaussian, with ``pre = mean + std * noise`` and ``a = tanh(pre)``:
@@ -18,12 +21,14 @@ directly and ``std * noise`` through ``pre``, and ``d log_std / d raw = (max - m
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
 from torch import nn
 
 _threshold_backward_out = torch.ops.aten.threshold_backward.grad_input
+_UNTIMED = contextlib.nullcontext()
 
 
 def _grads(module: nn.Module) -> None:
@@ -42,6 +47,12 @@ class FusedUpdate:
     def __init__(self, sac) -> None:
         self.sac = sac
         self.ws = _Workspace()
+        self.clock = None
+        """A :class:`~corerl.timing.WallSplit` that times each part of the step (``corerl bench profile``), or None."""
+
+    def part(self, name: str) -> contextlib.AbstractContextManager:
+        """Times ``name`` on :attr:`clock` when one is set."""
+        return _UNTIMED if self.clock is None else self.clock(name)
 
     def gradients(self, batch, noise_next: torch.Tensor, noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """Fill every ``.grad`` of actor, critics and ``log_alpha``; returns the losses and statistics."""
@@ -54,7 +65,7 @@ class FusedUpdate:
         b = batch.obs.shape[0]
         alpha = sac.log_alpha.detach().exp()
 
-        with torch.no_grad():
+        with torch.no_grad(), self.part("actor forward"):
             # actor over [next_obs; obs]: the target's next actions, then the actor loss's actions
             linears = [m for m in actor.net if isinstance(m, nn.Linear)]
             acts = _mlp_forward(torch.cat([batch.next_obs, batch.obs]), linears, ws, "actor")
@@ -73,14 +84,14 @@ class FusedUpdate:
             next_action, next_log_prob = action[:b], log_prob[:b]
             pi_action, pi_log_prob = action[b:], log_prob[b:]
 
-            # target
+        with torch.no_grad(), self.part("target forward"):
             target_layers = list(sac.critic_target.net.layers)
             next_q = _ensemble_forward(torch.cat([batch.next_obs, next_action], -1), target_layers, ws, "target")[
                 -1
             ].squeeze(-1)
             target_q = batch.reward + cfg.gamma * batch.not_done * (next_q.min(0).values - alpha * next_log_prob)
 
-            # critics over [(obs, action); (obs, pi_action)]
+        with torch.no_grad(), self.part("critic forward"):  # over [(obs, action); (obs, pi_action)]
             layers = list(critic.net.layers)
             c_acts = _critic_forward(batch.obs, torch.cat([batch.action, pi_action]), layers, ws)
             q_all = c_acts[-1].squeeze(-1)  # [E, 2B]
@@ -91,10 +102,11 @@ class FusedUpdate:
             entropy_gap = (-pi_log_prob - sac.target_entropy).mean()  # d alpha_loss / d log_alpha = alpha * this
             alpha_loss = alpha * entropy_gap
 
+        with torch.no_grad(), self.part("critic backward"):
             # d/dq: the critic loss on the first B rows; -1/B on the chosen member of each of the actor loss's rows
             d_action = _critic_backward(c_acts, layers, (2.0 / b) * (q - target_q), chosen, -1.0 / b, sac.obs_dim, ws)
 
-            # through the squashed Gaussian of the actor loss's rows
+        with torch.no_grad(), self.part("actor backward"):  # through the squashed Gaussian of the actor loss's rows
             a, p_std, p_eps, p_t = pi_action, std[b:], eps[b:], t[b:]
             g_pre = d_action * (1 - a.square()) + (2.0 * alpha / b) * a
             g_mean = g_pre
@@ -147,7 +159,7 @@ def _mlp_backward(acts: list[torch.Tensor], linears: list[nn.Linear], d: torch.T
         torch.sum(d, 0, out=layer.bias.grad)
         if i:
             up = torch.mm(d, layer.weight, out=ws(f"actor_up{i}", (len(d), layer.in_features), d))
-            d = _threshold_backward_out(up, acts[i], 0, grad_input=ws(f"actor_d{i}", up.shape, d))
+            d = _threshold_backward_out(up, acts[i], 0, grad_input=up)  # in place: a smaller working set
 
 
 def _ensemble_forward(
@@ -218,20 +230,24 @@ def _critic_backward(acts, layers, d_q, chosen: torch.Tensor, d_chosen: float, o
             break
         shape = (members, b, layer.weight.shape[1])
         w_t = layer.weight.transpose(1, 2)
+        up = ws(f"target{i - 1}", shape, d)  # the target forward's buffer of that shape, free by now
         if d.shape[2] == 1:  # the output layer: an outer product, not a matmul
-            up = torch.mul(d, w_t, out=ws(f"critic_up{i}", shape, d))
+            torch.mul(d, w_t, out=up)
         else:
-            up = torch.bmm(d, w_t, out=ws(f"critic_up{i}", shape, d))
-        d = _threshold_backward_out(up, h[:, :b], 0, grad_input=ws(f"critic_d{i}", shape, d))
+            torch.bmm(d, w_t, out=up)
+        d = _threshold_backward_out(up, h[:, :b], 0, grad_input=up)  # in place: a smaller working set
+        picked_h, picked_up = ws(f"pick_h{i}", (b, shape[2]), d), ws(f"pick_up{i}", (b, shape[2]), d)
+        start = 0  # the members' picked rows share one buffer: together they are the B actor-loss rows
         for e, rows in enumerate(picks):
-            k = len(rows)
-            h_e = torch.index_select(h[e, b:], 0, rows, out=ws(f"pick_h{i}_{e}", (b, shape[2]), d)[:k])
-            out = ws(f"pick_up{i}_{e}", (b, shape[2]), d)[:k]
+            span = slice(start, start + len(rows))
+            start += len(rows)
+            h_e = torch.index_select(h[e, b:], 0, rows, out=picked_h[span])
+            out = picked_up[span]
             if d_pi[e] is None:  # the output layer: every picked row's gradient is d_chosen
-                torch.mul(w_t[e].expand(k, -1), d_chosen, out=out)
+                torch.mul(w_t[e].expand(len(rows), -1), d_chosen, out=out)
             else:
-                torch.mm(d_pi[e], w_t[e], out=out)
-            d_pi[e] = _threshold_backward_out(out, h_e, 0, grad_input=ws(f"pick_d{i}_{e}", (b, shape[2]), d)[:k])
+                torch.mm(d_pi[e], w_t[e], out=out)  # (d_pi[e]: the layer above's buffer)
+            d_pi[e] = _threshold_backward_out(out, h_e, 0, grad_input=out)
     d_action = torch.zeros(b, layers[0].weight.shape[1] - obs_dim, dtype=d_q.dtype, device=d_q.device)
     for e, rows in enumerate(picks):
         d_action.index_add_(0, rows, d_pi[e] @ layers[0].weight[e, obs_dim:].t())

@@ -106,6 +106,11 @@ class TanhGaussianActor(nn.Module):
         log_prob = log_prob - 2.0 * (math.log(2.0) - pre_tanh - nn.functional.softplus(-2.0 * pre_tanh))
         return action, log_prob.sum(-1)
 
+    def action(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """:meth:`sample`'s action without its log-probability (acting needs no more)."""
+        mean, log_std = self._mean_log_std(obs)
+        return torch.tanh(mean + log_std.exp() * noise)
+
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         """The mean action, squashed."""
         mean, _ = self._mean_log_std(obs)

@@ -91,7 +91,7 @@ class SAC:
         """Action(s) for observation(s) ``[..., obs_dim]``."""
         if deterministic:
             return self.actor.deterministic(obs)
-        return self.actor.sample(obs, self._noise((*obs.shape[:-1], self.act_dim)))[0]
+        return self.actor.action(obs, self._noise((*obs.shape[:-1], self.act_dim)))
 
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """One gradient step on critics, actor and temperature. Returns detached scalar tensors (no sync).
@@ -103,8 +103,10 @@ class SAC:
             return self.reference_update(batch)
         noise_next, noise = self._noise(batch.action.shape), self._noise(batch.action.shape)
         stats = self._fused.gradients(batch, noise_next, noise)
-        adam_step([self.critic_optim, self.actor_optim, self.alpha_optim])
-        self._after_step()
+        with self._fused.part("adam"):
+            adam_step([self.critic_optim, self.actor_optim, self.alpha_optim])
+        with self._fused.part("target update"):
+            self._after_step()
         return {k: stats[k] for k in ("critic_loss", "actor_loss", "alpha", "entropy", "q")}
 
     def _after_step(self) -> None:
