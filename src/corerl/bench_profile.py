@@ -83,7 +83,7 @@ def _profile(task: str, steps: int, threads: int) -> dict:
         split = WallSplit()
         trainer.sac._fused.clock = split
         hooks = [
-            (trainer.task, "step", "env step"),
+            (trainer.task, "step", "env step (physics, reward)"),
             (trainer.sac, "act", "acting"),
             (trainer.sac, "update", "update: noise and dispatch"),
             (trainer.buffer, "add", "storing the transition"),

@@ -208,11 +208,11 @@ def _critic_forward(obs: torch.Tensor, actions: torch.Tensor, layers, ws: _Works
 def _critic_backward(acts, layers, d_q, chosen: torch.Tensor, d_chosen: float, obs_dim: int, ws: _Workspace):
     """Weight gradients of the critic loss, and the actor loss's gradient with respect to its actions.
 
-    ``acts``: :func:`_ensemble_forward`'s ``[x, h1, ..., q]`` over ``2B`` rows, the critic loss's first, then the
-    actor loss's. ``d_q`` ``[E, B]``: the critic loss's gradient of each member's Q; ``chosen`` ``[B]``: the member
-    whose Q is the minimum of each actor-loss row, ``d_chosen`` the actor loss's gradient of that Q. An actor-loss
-    row is back-propagated through its chosen member only (through the other its gradient is 0), which leaves a
-    quarter of the backward's hidden-layer FLOPs out. Returns ``[B, act_dim]``.
+    ``acts``: :func:`_critic_forward`'s ``[x, h1, ..., q]`` over ``2B`` rows (``x``: the first ``B``), the critic
+    loss's first, then the actor loss's. ``d_q`` ``[E, B]``: the critic loss's gradient of each member's Q;
+    ``chosen`` ``[B]``: the member whose Q is the minimum of each actor-loss row, ``d_chosen`` the actor loss's
+    gradient of that Q. An actor-loss row is back-propagated through its chosen member only (through the other its
+    gradient is 0), which leaves a quarter of the hidden layers' input-gradient FLOPs out. Returns ``[B, act_dim]``.
     """
     members, b = d_q.shape
     picks = [torch.nonzero(chosen == e).squeeze(1) for e in range(members)]  # actor-loss rows by chosen member
