@@ -83,3 +83,23 @@ def test_a_clock_on_the_fused_update_times_every_part_and_none_costs_nothing_ext
     expected = {"actor forward", "target forward", "critic forward", "critic backward", "actor backward", "adam"}
     assert set(split.seconds) == expected | {"target update"}
     assert all(v > 0 for v in split.seconds.values())
+
+
+def test_the_profile_times_every_part_of_a_short_run_and_accounts_for_its_wall_time(monkeypatch):
+    from corerl import bench_profile
+
+    for module in (bench_sac, bench_profile):
+        monkeypatch.setattr(module, "RANDOM_STEPS", 40)
+        monkeypatch.setattr(module, "WARMUP_STEPS", 10)
+    monkeypatch.setattr(bench_profile, "_pin", lambda threads: None)
+    monkeypatch.setattr(bench_profile, "matmul_gflops", lambda: 50.0)
+    result = bench_profile._profile("metaworld/drawer-open", 30, 1, {"hidden_units": 64, "batch_size": 64})
+    parts = {r["part"]: r for r in result["rows"]}
+    expected = {"env step (physics, reward)", "env: observation building", "acting", "sampling the batch", "adam"}
+    assert expected | set(bench_profile.UPDATE_PARTS) <= set(parts)
+    assert result["steps"] >= 30 and all(r["ms_per_step"] >= 0 for r in result["rows"])
+    assert sum(r["share"] for r in result["rows"]) == pytest.approx(1.0, abs=0.01)  # the loop takes the rest
+    critic = parts["critic forward"]
+    assert critic["ms_at_matmul_rate"] == pytest.approx(critic["mflop"] / 50.0, abs=2e-3)
+    assert critic["matmul_share"] == pytest.approx(critic["ms_at_matmul_rate"] / critic["ms_per_step"], abs=0.006)
+    assert "critic backward" in bench_profile.format_profile(result | {"cpu": "Test CPU (avx2)"})

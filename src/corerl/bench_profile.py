@@ -72,13 +72,13 @@ def _timed(split, part: str, fn):
     return run
 
 
-def _profile(task: str, steps: int, threads: int) -> dict:
+def _profile(task: str, steps: int, threads: int, sac: dict | None = None) -> dict:
     _pin(threads)
     from corerl.timing import WallSplit
 
     start = RANDOM_STEPS + WARMUP_STEPS
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = env_dense_trainer(task, start + steps, threads, tmp)
+        trainer = env_dense_trainer(task, start + steps, threads, tmp, sac)
         trainer.run(until=start)
         split = WallSplit()
         trainer.sac._fused.clock = split
