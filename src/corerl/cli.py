@@ -202,7 +202,8 @@ def _cmd_agreement(args: argparse.Namespace) -> None:
 
 
 def _cmd_report(args: argparse.Namespace) -> None:
-    from corerl.analysis.report import check_by, load_runs, plot, table, unfinished, write_csv
+    from corerl.analysis.comparisons import profile_plot
+    from corerl.analysis.report import check_by, group_runs, load_runs, plot, table, unfinished, write_csv
 
     runs = load_runs(args.run_dirs)
     by = check_by(runs, args.by or "")
@@ -218,6 +219,9 @@ def _cmd_report(args: argparse.Namespace) -> None:
     print(f"\nmarkdown: {out / 'report.md'}")
     print(f"csv:      {write_csv(runs, out / 'report.csv', by)}")
     print(f"curves:   {plot(runs, args.plot or out / 'report.png', by)}")
+    profile = profile_plot(group_runs(runs, by)[0], out / "report-profile.png")
+    if profile is not None:
+        print(f"profile:  {profile}")
 
 
 def _cmd_archive(args: argparse.Namespace) -> None:

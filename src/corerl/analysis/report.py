@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from corerl.analysis.comparisons import improvement_table
 from corerl.analysis.stats import iqm, stratified_bootstrap_ci
 from corerl.errors import CheckpointError
 
@@ -227,6 +228,7 @@ def tables(groups: list[Group]) -> str:
             complete = len(strata) == len(success_tasks)
             line.append(f"{_ci_text(np.concatenate(strata), strata)} (n={n})" if complete else "- (not every task)")
         out.append("| " + " | ".join(line) + " |")
+    out += improvement_table(groups)
     out += [
         "",
         "**Final evaluation: task progress** (ground truth, 0 to 1: mean over the evaluation's episodes of the "

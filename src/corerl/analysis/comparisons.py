@@ -1,0 +1,93 @@
+"""What the report says beyond the IQM (rliable's other two views): the probability that one method's run beats
+another's, and the performance profile (the fraction of runs above each success level)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from corerl.analysis.stats import performance_profile, probability_of_improvement
+
+REFERENCE = "CoRe"
+"""The method (its paper row) every other row is compared with in ``P(X > Y)``."""
+SUCCESS_LEVELS = np.linspace(0.0, 100.0, 101)
+"""The success levels (%) of the performance profile."""
+
+
+def _success_strata(groups, row: str, tasks: list[str]) -> list[np.ndarray]:
+    cells = {(g.row, g.task): g for g in groups}
+    return [cells[(row, t)].scores() if (row, t) in cells else np.array([]) for t in tasks]
+
+
+def _success_tasks(groups) -> list[str]:
+    return list(dict.fromkeys(g.task for g in groups if g.metric == "success"))
+
+
+def improvement_table(groups, reference: str = REFERENCE) -> list[str]:
+    """Markdown lines: ``P(R > X)`` with its 95 % CI for each row ``R`` of method ``reference`` (one per setting
+    that splits it) and every row ``X`` of another method, over the success-metric tasks both ran; no lines when
+    ``reference`` has no such run or no other row shares a task with it."""
+    tasks = _success_tasks(groups)
+    rows = list(dict.fromkeys(g.row for g in groups if g.task in tasks))
+    ours = list(dict.fromkeys(g.row for g in groups if g.task in tasks and g.method == reference))
+    out: list[str] = []
+    for row in ours:
+        out += _improvements(groups, row, [r for r in rows if r not in ours], tasks)
+    return out
+
+
+def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -> list[str]:
+    mine = _success_strata(groups, reference, tasks)
+    lines = []
+    for row in others:
+        theirs = _success_strata(groups, row, tasks)
+        shared = [t.split("/")[-1] for t, a, b in zip(tasks, mine, theirs, strict=True) if len(a) and len(b)]
+        if not shared:
+            continue
+        p, low, high = probability_of_improvement(mine, theirs)
+        lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {', '.join(shared)} |")
+    if not lines:
+        return []
+    return [
+        "",
+        f"**Probability of improvement** P({reference} > X): per task, the chance that a random {reference} run's "
+        "final success exceeds a random run of X (ties count one half), averaged over the tasks both ran; 95 % "
+        "stratified-bootstrap CI (rliable's `probability_of_improvement`)",
+        "",
+        f"| X | P({reference} > X) [95% CI] | tasks |",
+        "|---|---|---|",
+        *lines,
+    ]
+
+
+def profile_plot(groups, path: Path) -> Path | None:
+    """Performance profiles of the rows over the success-metric tasks (each task weighs the same), with 95 %
+    stratified-bootstrap bands; None (no file) when no run has a success metric."""
+    tasks = _success_tasks(groups)
+    rows = list(dict.fromkeys(g.row for g in groups if g.task in tasks))
+    if not rows:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axis = plt.subplots(figsize=(6.5, 4.25))
+    for row in rows:
+        strata = _success_strata(groups, row, tasks)
+        point, low, high = performance_profile(strata, SUCCESS_LEVELS)
+        n, k = sum(len(s) for s in strata), sum(1 for s in strata if len(s))
+        line = axis.step(SUCCESS_LEVELS, point, where="post", label=f"{row} ({n} runs, {k} tasks)")[0]
+        axis.fill_between(SUCCESS_LEVELS, low, high, step="post", alpha=0.15, color=line.get_color())
+    axis.set_xlabel("final evaluation success τ (%)")
+    axis.set_ylabel("fraction of runs with success > τ")
+    axis.set_ylim(-0.02, 1.02)
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8)
+    axis.set_title(f"performance profile: {', '.join(t.split('/')[-1] for t in tasks)}", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,73 @@
+"""rliable's probability of improvement and performance profile, against counts worked out by hand."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from corerl.analysis.stats import performance_profile, probability_of_improvement
+
+
+def test_probability_of_improvement_is_the_per_task_pair_count_averaged_over_tasks():
+    # task 1: X [100, 0, 100] vs Y [0, 0, 0] -> 6 wins, 3 ties of 9 pairs = 7.5 / 9; task 2: X always loses -> 0
+    p, low, high = probability_of_improvement([[100, 0, 100], [0, 0, 0]], [[0, 0, 0], [100, 100, 100]])
+    assert p == pytest.approx((7.5 / 9 + 0.0) / 2)
+    assert 0.0 <= low <= p <= high <= 0.5  # task 2 is 0 in every replicate, task 1 at most 1
+    assert probability_of_improvement([[1, 1]], [[1, 1]]) == (0.5, 0.5, 0.5)  # all ties
+    assert probability_of_improvement([[3, 4]], [[1, 2]]) == (1.0, 1.0, 1.0)
+    # a task where either method has no run is left out (not counted as a loss)
+    assert probability_of_improvement([[3], []], [[1], [9]])[0] == 1.0
+    assert np.isnan(probability_of_improvement([[]], [[1]])[0])
+
+
+def test_probability_of_improvement_is_antisymmetric_and_its_interval_covers_the_truth():
+    rng = np.random.default_rng(0)
+    x = [rng.normal(1.0, 1.0, 50), rng.normal(1.0, 1.0, 50)]
+    y = [rng.normal(0.0, 1.0, 50), rng.normal(0.0, 1.0, 50)]
+    p_xy, low, high = probability_of_improvement(x, y)
+    assert p_xy + probability_of_improvement(y, x)[0] == pytest.approx(1.0)
+    true = 0.760  # P(N(1,1) > N(0,1)) = Phi(1 / sqrt 2)
+    assert low < true < high < low + 0.2  # 100 runs a method: an interval about 0.12 wide
+    narrow = probability_of_improvement([v[:5] for v in x], [v[:5] for v in y])
+    assert narrow[2] - narrow[1] > high - low  # fewer runs, a wider interval
+
+
+def test_performance_profile_is_the_fraction_of_runs_above_each_level_with_each_task_weighing_the_same():
+    taus = [0, 49, 99, 100]
+    point, low, high = performance_profile([[0, 50, 100], [100, 100, 100]], taus, reps=500)
+    np.testing.assert_allclose(point, [(2 / 3 + 1) / 2, (2 / 3 + 1) / 2, (1 / 3 + 1) / 2, 0.0])
+    np.testing.assert_allclose(low[-1], 0.0) and np.testing.assert_allclose(high[-1], 0.0)
+    assert np.all(low <= point) and np.all(point <= high) and np.all(high <= 1.0)
+    assert low[0] >= 0.5  # the second task is above every level below 100 in every replicate
+
+
+def _finished_run(folder, task: str, method: str, row: str, seed: int, success: float) -> None:
+    from corerl.config import apply_overrides, preset, to_json
+
+    folder.mkdir(parents=True)
+    config = apply_overrides(preset("smoke"), {"task": task, "method": method, "seed": seed})
+    (folder / "config.json").write_text(to_json(config))
+    (folder / "metrics.csv").write_text("step,episode,return\n1000,2,1.0\n")
+    curve = [{"step": 1000, "success": success, "return": 1.0, "progress": success}]
+    summary = {"task": task, "method": method, "paper_row": row, "seed": seed, "metric": "success", "steps": 1000}
+    summary |= {"final_eval_success": success, "final_eval_return": 1.0, "eval_curve": curve}
+    (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def test_the_report_gives_p_core_over_each_other_method_and_writes_a_performance_profile(tmp_path, capsys):
+    from corerl.cli import main
+
+    finals = {"core": ("CoRe", [1.0, 1.0, 0.7]), "env-dense": ("Env Dense", [1.0, 1.0, 0.9]), "frm": ("FRM", [0.0] * 3)}
+    for method, (row, values) in finals.items():
+        for seed, success in enumerate(values):
+            _finished_run(tmp_path / f"{method}_s{seed}", "metaworld/button-press", method, row, seed, success)
+    assert main(["report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    # CoRe [100, 100, 70] vs Env Dense [100, 100, 90]: per CoRe run 2/3, 2/3, 0 -> 4/9
+    assert f"| Env Dense | {4 / 9:.2f} [" in out
+    assert "| FRM | 1.00 [1.00, 1.00] | button-press |" in out
+    assert "| CoRe |" not in out.split("P(CoRe > X) [95% CI]")[1].split("\n\n")[0]  # not compared with itself
+    assert (tmp_path / "report-profile.png").stat().st_size > 10_000
+    assert "P(CoRe > X)" in (tmp_path / "report.md").read_text()
