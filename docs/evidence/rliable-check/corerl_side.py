@@ -1,8 +1,13 @@
-import json, sys
+import json
+import sys
 from pathlib import Path
+
 import numpy as np
-from corerl.analysis.stats import probability_of_improvement, performance_profile
-root = Path(sys.argv[1]); scores = {}
+
+from corerl.analysis.stats import performance_profile, probability_of_improvement
+
+root = Path(sys.argv[1])
+scores = {}
 for run in sorted(root.iterdir()):
     f = run / "summary.json"
     if f.exists():
@@ -14,4 +19,13 @@ print("corerl P(CoRe > Env Dense):", probability_of_improvement(strata["CoRe"], 
 taus = np.linspace(0, 100, 101)
 for m, st in strata.items():
     p, lo, hi = performance_profile(st, taus)
-    print("corerl profile", m, "at tau 0, 29, 30, 69, 70, 89, 90, 99:", p[[0, 29, 30, 69, 70, 89, 90, 99]].round(3).tolist(), "CI low at 0:", round(lo[0], 3), "high at 0:", round(hi[0], 3))
+    print(
+        "corerl profile",
+        m,
+        "at tau 0, 29, 30, 69, 70, 89, 90, 99:",
+        p[[0, 29, 30, 69, 70, 89, 90, 99]].round(3).tolist(),
+        "CI low at 0:",
+        round(lo[0], 3),
+        "high at 0:",
+        round(hi[0], 3),
+    )

@@ -1,8 +1,12 @@
 """corerl's P(X > Y) and performance profile against rliable's on the same score matrices."""
-import json, sys
+
+import json
+import sys
 from pathlib import Path
+
 import numpy as np
-from rliable import library as rly, metrics
+from rliable import library as rly
+from rliable import metrics
 
 root = Path(sys.argv[1])
 scores = {}
@@ -20,5 +24,13 @@ print("rliable P(CoRe > Env Dense):", point, ci)
 taus = np.linspace(0, 100, 101)
 dists, cis = rly.create_performance_profile(mat, taus, reps=2000)
 for m in mat:
-    print("rliable profile", m, "at tau 0, 29, 30, 69, 70, 89, 90, 99:", dists[m][[0, 29, 30, 69, 70, 89, 90, 99]].round(3).tolist(),
-          "CI low at 0:", cis[m][0][0].round(3), "high at 0:", cis[m][1][0].round(3))
+    print(
+        "rliable profile",
+        m,
+        "at tau 0, 29, 30, 69, 70, 89, 90, 99:",
+        dists[m][[0, 29, 30, 69, 70, 89, 90, 99]].round(3).tolist(),
+        "CI low at 0:",
+        cis[m][0][0].round(3),
+        "high at 0:",
+        cis[m][1][0].round(3),
+    )
