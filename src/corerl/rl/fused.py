@@ -54,6 +54,7 @@ class FusedUpdate:
         """Times ``name`` on :attr:`clock` when one is set."""
         return _UNTIMED if self.clock is None else self.clock(name)
 
+    @torch.no_grad()
     def gradients(self, batch, noise_next: torch.Tensor, noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """Fill every ``.grad`` of actor, critics and ``log_alpha``; returns the losses and statistics."""
         sac, cfg, ws = self.sac, self.sac.config, self.ws
@@ -65,7 +66,7 @@ class FusedUpdate:
         b = batch.obs.shape[0]
         alpha = sac.log_alpha.detach().exp()
 
-        with torch.no_grad(), self.part("actor forward"):
+        with self.part("actor forward"):
             # actor over [next_obs; obs]: the target's next actions, then the actor loss's actions
             linears = [m for m in actor.net if isinstance(m, nn.Linear)]
             acts = _mlp_forward(torch.cat([batch.next_obs, batch.obs]), linears, ws, "actor")
@@ -84,14 +85,14 @@ class FusedUpdate:
             next_action, next_log_prob = action[:b], log_prob[:b]
             pi_action, pi_log_prob = action[b:], log_prob[b:]
 
-        with torch.no_grad(), self.part("target forward"):
+        with self.part("target forward"):
             target_layers = list(sac.critic_target.net.layers)
             next_q = _ensemble_forward(torch.cat([batch.next_obs, next_action], -1), target_layers, ws, "target")[
                 -1
             ].squeeze(-1)
             target_q = batch.reward + cfg.gamma * batch.not_done * (next_q.min(0).values - alpha * next_log_prob)
 
-        with torch.no_grad(), self.part("critic forward"):  # over [(obs, action); (obs, pi_action)]
+        with self.part("critic forward"):  # over [(obs, action); (obs, pi_action)]
             layers = list(critic.net.layers)
             c_acts = _critic_forward(batch.obs, torch.cat([batch.action, pi_action]), layers, ws)
             q_all = c_acts[-1].squeeze(-1)  # [E, 2B]
@@ -102,11 +103,11 @@ class FusedUpdate:
             entropy_gap = (-pi_log_prob - sac.target_entropy).mean()  # d alpha_loss / d log_alpha = alpha * this
             alpha_loss = alpha * entropy_gap
 
-        with torch.no_grad(), self.part("critic backward"):
+        with self.part("critic backward"):
             # d/dq: the critic loss on the first B rows; -1/B on the chosen member of each of the actor loss's rows
             d_action = _critic_backward(c_acts, layers, (2.0 / b) * (q - target_q), chosen, -1.0 / b, sac.obs_dim, ws)
 
-        with torch.no_grad(), self.part("actor backward"):  # through the squashed Gaussian of the actor loss's rows
+        with self.part("actor backward"):  # through the squashed Gaussian of the actor loss's rows
             a, p_std, p_eps, p_t = pi_action, std[b:], eps[b:], t[b:]
             g_pre = d_action * (1 - a.square()) + (2.0 * alpha / b) * a
             g_mean = g_pre
