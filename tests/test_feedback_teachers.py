@@ -272,9 +272,10 @@ def test_video_labeler_never_turns_failures_into_labels(vlm_setup, tmp_path):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-20 after button-press became MetaWorld's top-down button: 7-task mean 50.5 / 12.5 / "
-    "37.0 %, rho 0.50 (button-press alone 23.5 / 15.0 / 61.5 %: the press is hidden until the button moves); "
-    "no preference is 0.5 points outside the tolerance, the top-down button's visible quantity is not calibrated yet",
+    reason="measured 2026-12-20 with button-press as MetaWorld's top-down button: 7-task mean 50.5 / 12.5 / "
+    "37.0 %, rho 0.50, no preference 0.5 points outside the tolerance. The expert presses the button early and it "
+    "stays down, so 70 % of button-press's pairs have tied true progress (both clips done) and it answers no "
+    "preference on 61.5 % (docs/evidence/teacher-ties.py); the teacher is deliberately not re-tuned for it",
 )
 def test_simulated_vlm_mean_over_the_7_metaworld_tasks_stays_near_the_papers_fig5():
     """The calibration of docs/offline-stand-ins.md: `corerl teacher-stats` settings (400 pairs, 20 episodes, seed 0)
