@@ -18,16 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.cli_parser import (
-    DEFAULT_PRESET,
-    build_parser,
-    dotted,
-    flag_overrides,
-    paths,
-    requested_method,
-    requested_preset,
-    requested_values,
-)
+from corerl.cli_flags import dotted, flag_overrides, paths
+from corerl.cli_parser import build_parser
+from corerl.cli_train import DEFAULT_PRESET, requested_method, requested_preset, requested_values
 from corerl.config import (
     METHOD_SECTIONS,
     FormalConfig,
