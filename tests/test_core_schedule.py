@@ -66,7 +66,9 @@ class _Recorder:
 @pytest.mark.parametrize(("value", "warmup", "after"), [(1.0, 1.0, 0.5), (0.8, 0.8, 0.4), (3.0, 1.0, 0.5)])
 def test_warmup_switch_reset_and_the_fused_reward_of_a_constant_program(tmp_path, value, warmup, after):
     program = _constant_program(tmp_path, value)
-    config = _core(tmp_path, steps=600, frm={"initial_programs": str(program), "searches": 1})  # no refinement
+    config = _core(  # no refinement; the scripted teacher prefers (the simulated VLM sees no drawer move here)
+        tmp_path, steps=600, teacher={"teacher": "scripted"}, frm={"initial_programs": str(program), "searches": 1}
+    )
     trainer = Trainer(config, tmp_path / "run")
     seen = _Recorder(trainer)
     summary = trainer.run()
@@ -93,6 +95,10 @@ def test_warmup_switch_reset_and_the_fused_reward_of_a_constant_program(tmp_path
         warming = step < switch or (step == switch and at_switch == 1)
         expected = rows[:, formal] * (1.0 if warming else 0.5) + rows[:, residual] * (0.0 if warming else 0.5)
         assert torch.allclose(reward, expected, atol=1e-6)
+        if step < switch:  # no residual reward model yet
+            assert torch.all(rows[:, residual] == 0)
+        elif step == switch and not warming:  # the reset's updates train on the residual just learned
+            assert rows[:, residual].abs().max() > 0
         formal_part = (rows[:, formal] * (1.0 if warming else 0.5)).unique()
         assert formal_part.tolist() == pytest.approx([warmup if warming else after])
     # every row, old and new, under the final weights
@@ -161,7 +167,10 @@ def test_refinement_keeps_the_incumbent_unless_strictly_better_and_relabels_only
     relabel = trainer.relabel
     trainer.relabel = lambda component: (relabelled.append((trainer.step, component)), relabel(component))[1]
 
+    newest = []  # the episodes a refinement's policy feedback reads with a one-episode window
+
     def propose(task, best, feedback, k):  # the first refinement: copies of the incumbent; the second: reach
+        newest.append(set(trainer.buffer.episode[trainer.recent_indices(1)].tolist()))
         return [best] * k if trainer.step == config.frm.update_every else [reach] * k
 
     trainer.modules["formal"].search.proposer.propose = propose
@@ -170,6 +179,7 @@ def test_refinement_keeps_the_incumbent_unless_strictly_better_and_relabels_only
     chosen = [line["best"] for line in lines if "status" not in line]
     assert len(chosen) == 3 and chosen[1] == chosen[0] != chosen[2]  # a tie keeps the incumbent; better wins
     assert [step for step, component in relabelled if component == "formal"] == [1000]
+    assert newest == [{0}, {1}]  # the 500-step episode that just ended, not the one before it too
     items = trainer.preferences().items(upto=1000)
     pairs, y = [p for p, _ in items], np.array([pref.y for _, pref in items])
     program = compile_reward_program(reach)

@@ -183,9 +183,12 @@ class Trainer:
         return self._render_task
 
     def recent_indices(self, episodes: int) -> np.ndarray:
-        """Buffer indices of the last ``episodes`` training episodes."""
+        """Buffer indices of the last ``episodes`` training episodes in the buffer, the newest included (at an
+        episode's last step, the one just ended; :meth:`recent_success` counts it once the step's events are done)."""
         stored = self.buffer.episode[: self.buffer.size]
-        return np.flatnonzero(stored >= self.episode - episodes)
+        if len(stored) == 0:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(stored > int(stored.max()) - episodes)
 
     def recent_success(self, episodes: int) -> float:
         """Training success rate over the last ``episodes`` episodes."""
