@@ -131,37 +131,74 @@ def bench_render(task_name: str = "metaworld/sweep-into", frames: int = 100) -> 
     return out
 
 
-def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2) -> dict:
-    """Forward+backward ms of the 3-member CNN on ``frames`` frames: sequential members vs grouped conv."""
+def _reward_model_child(frames: int, size: int, threads: int, retain: bool) -> dict:
+    """In a fresh process: ms of one reward-model training pass (forward + backward of 3 members on ``frames``
+    frames each; sequential members and one grouped convolution) and of scoring ``4 * frames`` frames with the
+    ensemble (a relabel's chunk), with glibc's default allocator or with :func:`retain_freed_memory`."""
     import torch
     from torch import nn
 
-    torch.set_num_threads(threads)
-    from corerl.rewards.residual import EnsembleCNN
+    from corerl.machine import retain_freed_memory
+    from corerl.rewards.residual import EnsembleCNN, ResidualRewardModel
 
+    retained = retain_freed_memory() if retain else False
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
     seq = EnsembleCNN(3, size)
     grouped = nn.Sequential(
         nn.Conv2d(9, 48, 5, 3, groups=3), nn.ReLU(), nn.Conv2d(48, 96, 3, 2, groups=3), nn.ReLU(),
         nn.Conv2d(96, 192, 3, 2, groups=3), nn.ReLU(), nn.Conv2d(192, 384, 3, 2, groups=3), nn.ReLU(),
     )  # fmt: skip
+    scorer = ResidualRewardModel(3, size)
     x = torch.randint(0, 256, (3, frames, size, size, 3), dtype=torch.uint8)
-
-    def run_seq():
-        seq(x).sum().backward()
+    shown = torch.randint(0, 256, (4 * frames, size, size, 3), dtype=torch.uint8)
 
     def run_grouped():
         inp = x.permute(1, 0, 4, 2, 3).reshape(frames, 9, size, size).float() / 255
         grouped(inp).sum().backward()
 
-    times = {}
-    for name, fn in (("sequential_members", run_seq), ("grouped_conv", run_grouped)):
+    runs = {
+        "train_ms": lambda: seq(x).sum().backward(),
+        "grouped_train_ms": run_grouped,
+        "score_ms": lambda: scorer.reward(shown),
+    }
+    out: dict = {"retained": retained}
+    for name, fn in runs.items():
         fn()
         start = time.perf_counter()
         for _ in range(3):
             fn()
-        times[f"{name}_ms"] = round(1000 * (time.perf_counter() - start) / 3, 1)
-    times["speedup"] = round(times["grouped_conv_ms"] / times["sequential_members_ms"], 2)
-    return times
+        out[name] = round(1000 * (time.perf_counter() - start) / 3, 1)
+    return out
+
+
+def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, repeats: int = 2) -> dict:
+    """The 3-member CNN's training pass and a relabel chunk's scoring, ms, with glibc's default allocator and with
+    corerl's (:func:`~corerl.machine.retain_freed_memory`, which every training process applies), each in fresh
+    processes taking turns ``repeats`` times (the fastest of each kept); and sequential members vs one grouped
+    convolution."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    best: dict[str, dict] = {}
+    for _ in range(repeats):
+        for name, retain in (("glibc_default", False), ("retained", True)):
+            with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                row = pool.submit(_reward_model_child, frames, size, threads, retain).result()
+            kept = best.setdefault(name, row)
+            for key, value in row.items():
+                if key.endswith("_ms"):
+                    kept[key] = min(kept[key], value)
+    default, retained = best["glibc_default"], best["retained"]
+    return {
+        "frames": frames,
+        "size": size,
+        "threads": threads,
+        **{name: best[name] for name in best},
+        "train_speedup": round(default["train_ms"] / retained["train_ms"], 2),
+        "score_speedup": round(default["score_ms"] / retained["score_ms"], 2),
+        "grouped_vs_sequential": round(retained["grouped_train_ms"] / retained["train_ms"], 2),
+    }
 
 
 def _memory_child(steps: int) -> None:

@@ -31,6 +31,28 @@ def cpu_model() -> str:
     return _cpuinfo_line("model name") or platform.processor() or "unknown"
 
 
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+
+
+@functools.cache
+def retain_freed_memory() -> bool:
+    """Keep freed memory in this process for reuse instead of handing it back to the system (glibc only).
+
+    glibc serves each allocation above 32 MB with a fresh ``mmap`` and unmaps it when freed, so every such tensor
+    page-faults all its pages again: converting a residual-reward batch of frames to float (3 members x 1,280 frames
+    of 48 px, 106 MB) took 10x its copy time. Raising the mmap and trim thresholds to 1 GB and 2 GB serves them
+    from the heap, which keeps its pages. The resident size stays at the run's peak. Returns whether it was applied
+    (False off glibc); applying it twice is a no-op.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30)) and bool(libc.mallopt(_M_TRIM_THRESHOLD, (1 << 31) - 1))
+    except (OSError, AttributeError):
+        return False
+
+
 SIMD_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
 """The CPU features that decide a float32 or bf16 matmul's speed, named beside the model in every benchmark row."""
 

@@ -30,6 +30,7 @@ from corerl.interface import (
     RunInfo,
     readable_env_rewards,
 )
+from corerl.machine import retain_freed_memory
 from corerl.methods import Method, get_method
 from corerl.preferences import PreferenceStore
 from corerl.provenance import provenance
@@ -70,6 +71,7 @@ class Trainer:
         self.method: Method = method or get_method(config.method)
         self.spec = task_spec(config.task, config.task_description)
         torch.set_num_threads(config.torch_threads)
+        retain_freed_memory()
         self.device = torch.device(config.device)
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)

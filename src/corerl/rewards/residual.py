@@ -60,8 +60,9 @@ class EnsembleCNN(nn.Module):
             self.nets.append(net.to(memory_format=torch.channels_last))
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        x = frames.permute(0, 1, 4, 2, 3).float().div_(255.0)  # [E, N, 3, H, W], a channels-last view
-        return torch.stack([torch.tanh(net(x[i]).squeeze(-1)) for i, net in enumerate(self.nets)])
+        shared = frames.stride(0) == 0  # the same frames for every member (scoring): converted once
+        x = (frames[:1] if shared else frames).permute(0, 1, 4, 2, 3).float().div_(255.0)  # channels-last views
+        return torch.stack([torch.tanh(net(x[0 if shared else i]).squeeze(-1)) for i, net in enumerate(self.nets)])
 
 
 class _Block(nn.Module):
