@@ -227,8 +227,10 @@ def test_resume_of_an_old_checkpoint_exits_2_with_one_line(tmp_path, capsys):
 def test_replacing_ground_truth_progress_by_noise_changes_no_decision(method, tmp_path, monkeypatch):
     """Progress reaches only logs and analyses: with it replaced by noise, the F_c choice, every label or rating and
     the trained policy are the same (the simulated VLM and rater read the shown frames, F_c reads task success)."""
+    import dataclasses
     import sqlite3
 
+    from corerl import preferences
     from corerl.tasks.metaworld import MetaWorldTask
 
     config = _smoke(method=method, steps=600)
@@ -240,13 +242,23 @@ def test_replacing_ground_truth_progress_by_noise_changes_no_decision(method, tm
     noisy.run()
     assert not np.array_equal(honest.buffer.progress[:600], noisy.buffer.progress[:600])  # the noise did arrive
 
+    def seen(value):  # a stored segment as the run's modules read it back (the recorded ground truth left out)
+        if not isinstance(value, bytes) or not value.startswith(b"PK"):
+            return value
+        segment = preferences._unpack(value)
+        return tuple(None if x is None else np.asarray(x).tobytes() for x in dataclasses.astuple(segment))
+
     def feedback(trainer):  # every stored answer (preferences, ratings), table by table
         path = trainer.run_dir / "preferences.sqlite"
         if not path.exists():
             return {}
         with sqlite3.connect(path) as db:
             names = [n for (n,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
-            return {n: db.execute(f"SELECT * FROM {n} ORDER BY seq").fetchall() for n in names if n != "sessions"}
+            return {
+                n: [tuple(map(seen, row)) for row in db.execute(f"SELECT * FROM {n} ORDER BY seq")]
+                for n in names
+                if n != "sessions"
+            }
 
     answers = feedback(honest)
     assert answers == feedback(noisy)

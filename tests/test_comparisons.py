@@ -71,3 +71,23 @@ def test_the_report_gives_p_core_over_each_other_method_and_writes_a_performance
     assert "| CoRe |" not in out.split("P(CoRe > X) [95% CI]")[1].split("\n\n")[0]  # not compared with itself
     assert (tmp_path / "report-profile.png").stat().st_size > 10_000
     assert "P(CoRe > X)" in (tmp_path / "report.md").read_text()
+
+
+def test_the_report_gives_each_rows_labels_against_ground_truth(tmp_path, capsys):
+    from corerl.cli import main
+
+    shares = [(60.0, 10.0, 30.0, 0.5), (40.0, 20.0, 40.0, float("nan"))]  # two seeds, one without scores
+    for seed, (correct, incorrect, none, rho) in enumerate(shares):
+        folder = tmp_path / f"core_s{seed}"
+        _finished_run(folder, "metaworld/drawer-open", "core", "CoRe", seed, 1.0)
+        summary = json.loads((folder / "summary.json").read_text())
+        summary["labels_against_truth"] = {
+            "correct_pct": correct, "incorrect_pct": incorrect, "no_preference_pct": none,
+            "score_spearman": rho, "pairs": 400 + 20 * seed, "failed": 0,
+        }  # fmt: skip
+        (folder / "summary.json").write_text(json.dumps(summary))
+    _finished_run(tmp_path / "dense_s0", "metaworld/drawer-open", "env-dense", "Env Dense", 0, 1.0)  # no labels
+    assert main(["report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| CoRe | drawer-open | 50.0 | 15.0 | 35.0 | 0.50 | 410 | 2 |" in out
+    assert "| Env Dense | drawer-open |" not in out.split("Labels against ground truth")[1]

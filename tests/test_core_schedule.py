@@ -174,7 +174,17 @@ def test_refinement_keeps_the_incumbent_unless_strictly_better_and_relabels_only
         return [best] * k if trainer.step == config.frm.update_every else [reach] * k
 
     trainer.modules["formal"].search.proposer.propose = propose
-    trainer.run()
+    summary = trainer.run()
+    # the labels against ground truth, recomputed here from the buffer's progress of each stored segment
+    verdicts = []
+    for pair, pref in trainer.preferences().items():
+        means = [trainer.buffer.progress[s.start : s.start + len(s)].mean() for s in (pair.first, pair.second)]
+        truth = 0.5 if abs(means[1] - means[0]) <= 1e-6 else float(means[1] > means[0])
+        verdicts.append("no_preference" if pref.y == 0.5 else "correct" if pref.y == truth else "incorrect")
+    shares = summary["labels_against_truth"]
+    assert shares["pairs"] == len(verdicts) == summary["labels"] > 0
+    for verdict in ("correct", "incorrect", "no_preference"):
+        assert shares[f"{verdict}_pct"] == pytest.approx(100 * verdicts.count(verdict) / len(verdicts), abs=1e-3)
     lines = [json.loads(x) for x in (tmp_path / "run" / "formal" / "search.jsonl").read_text().splitlines()]
     chosen = [line["best"] for line in lines if "status" not in line]
     assert len(chosen) == 3 and chosen[1] == chosen[0] != chosen[2]  # a tie keeps the incumbent; better wins

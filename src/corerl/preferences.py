@@ -8,8 +8,9 @@ Incomparable labels (y = 0.5) are stored too: F_p and the statistics use them, r
 
 A stored segment holds what the method saw (observations, actions, frames, simulator states) and, apart from it,
 the ground truth an analysis compares answers with: ``progress`` where :mod:`corerl.truth` filled it in before the
-pair was stored (an analysis's store: ``corerl teacher-stats --out``), and ``env_reward`` there and in a run's own
-store, which the trainer records through the truth channel (``truth``) for ``corerl agreement --against scripted``.
+pair was stored (an analysis's store: ``corerl teacher-stats --out``) or the trainer recorded it through the truth
+channel (``truth``; a run's own store, since 0.2: its summary's ``labels_against_truth``), and ``env_reward`` in
+both, for ``corerl agreement --against scripted``.
 Reading hands ground truth back only when asked (``items(truth=True)``, for analyses): the pairs a method's
 modules read carry ``progress=None`` and ``env_reward=None``. Files of corerl 0.2.0, which stored ``env_reward``
 with every segment as if it were part of it, load the same way.
@@ -127,8 +128,8 @@ class _Store:
 
     def _pack(self, segment: Segment) -> bytes:
         """The stored blob: what the method saw, and its ground truth for analyses (recorded through ``truth``)."""
-        if self._truth is not None and segment.env_reward is None:
-            segment = dataclasses.replace(segment, env_reward=self._truth.segment(segment).env_reward)
+        if self._truth is not None:
+            segment = self._truth.segment(segment)  # its progress and env reward
         return _pack(segment)
 
     @staticmethod
@@ -141,8 +142,8 @@ class PreferenceStore(_Store):
 
     Args:
         path: sqlite file (created).
-        truth: The run's ground-truth channel (the trainer's store): each stored segment's ``env_reward`` is recorded
-            through it, for analyses (never read back by the run's modules).
+        truth: The run's ground-truth channel (the trainer's store): each stored segment's ``progress`` and
+            ``env_reward`` are recorded through it, for analyses (never read back by the run's modules).
     """
 
     table = "labels"

@@ -171,7 +171,7 @@ class Trainer:
     def preferences(self) -> PreferenceStore:
         """The run's preference store, shared by its modules."""
         if self._preferences is None:
-            # the env reward of each stored segment is recorded through the truth channel, for analyses only
+            # each stored segment's progress and env reward are recorded through the truth channel, for analyses
             self._preferences = PreferenceStore(self.run_dir / "preferences.sqlite", truth=self.truth)
         return self._preferences
 
@@ -654,6 +654,10 @@ def build_summary(trainer: Trainer, video: Path | None) -> dict:
     summary["offline_stand_ins"] = [
         name for name, flag in (("teacher", "teacher_offline"), ("proposer", "proposer_offline")) if extra.get(flag)
     ]
+    if (trainer.run_dir / "preferences.sqlite").exists():  # the labels against ground truth (paper Fig. 5)
+        from corerl.analysis.labels import stored_label_stats
+
+        summary["labels_against_truth"] = stored_label_stats(trainer.preferences())
     first, *resumes = trainer.provenance
     summary["provenance"] = {**first, "resumes": resumes}
     return summary

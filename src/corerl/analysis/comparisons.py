@@ -91,3 +91,36 @@ def profile_plot(groups, path: Path) -> Path | None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def label_truth_table(groups) -> list[str]:
+    """Markdown lines: the shares of a row's stored labels that agree with ground truth, disagree, or say no
+    preference (paper Fig. 5), and the importance scores' Spearman rho with progress, per task, as mean over the
+    runs whose ``summary.json`` has ``labels_against_truth`` (corerl 0.2 on); no lines when none has."""
+    cells: dict[tuple[str, str], list[dict]] = {}
+    for g in groups:
+        found = [r["summary"]["labels_against_truth"] for r in g.runs if r["summary"].get("labels_against_truth")]
+        if found:
+            cells[(g.row, g.task)] = found
+    if not cells:
+        return []
+    out = [
+        "",
+        "**Labels against ground truth** (paper Fig. 5: correct / incorrect / no preference %, against mean true "
+        "progress over each segment; the scores' Spearman ρ with progress); mean over runs (n)",
+        "",
+        "| method | task | correct % | incorrect % | no preference % | ρ | labels a run | n |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (row, task), found in cells.items():
+
+        def mean(key: str, found=found) -> float:
+            return float(np.nanmean([float(s.get(key, np.nan)) for s in found]))
+
+        shares = " | ".join(f"{mean(k + '_pct'):.1f}" for k in ("correct", "incorrect", "no_preference"))
+        rho = mean("score_spearman")
+        out.append(
+            f"| {row} | {task.split('/')[-1]} | {shares} | {'-' if np.isnan(rho) else f'{rho:.2f}'} "
+            f"| {mean('pairs'):.0f} | {len(found)} |"
+        )
+    return out

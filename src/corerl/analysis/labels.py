@@ -38,3 +38,14 @@ def label_stats(pairs: Sequence[SegmentPair], labels: Sequence[Preference | None
     out["failed"] = counts["failed"]
     out["score_spearman"] = float(spearmanr(scores, progress).statistic) if len(scores) > 2 else float("nan")
     return out
+
+
+def stored_label_stats(store) -> dict | None:
+    """:func:`label_stats` of a run's stored labels whose segments carry their recorded progress (the trainer records
+    it through the truth channel), or None when none do; ``pairs`` counts those compared."""
+    items = [(p, pref) for p, pref in store.items(truth=True) if p.first.progress is not None]
+    items = [(p, pref) for p, pref in items if p.second.progress is not None]
+    if not items:
+        return None
+    stats = label_stats([p for p, _ in items], [pref for _, pref in items])
+    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in stats.items()}

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.analysis.comparisons import improvement_table
+from corerl.analysis.comparisons import improvement_table, label_truth_table
 from corerl.analysis.stats import iqm, stratified_bootstrap_ci
 from corerl.errors import CheckpointError
 
@@ -262,6 +262,7 @@ def tables(groups: list[Group]) -> str:
             f"{mean('tokens'):.0f} | {mean('cost_usd'):.4f} | {mean('wall_hours'):.3f} | "
             f"{mean('fc_env_steps', 'formal_init_steps'):,.0f} | {mean('env_steps_total', 'steps'):,.0f} |"
         )
+    out += label_truth_table(groups)
     return "\n".join(out + ["", *per_run_table(groups)])
 
 
