@@ -420,7 +420,7 @@ def bench_learning(
     from pathlib import Path
 
     from corerl.errors import ConfigError
-    from corerl.trainer import steps_to_reach
+    from corerl.summary import steps_to_reach
 
     try:
         import stable_baselines3  # noqa: F401
