@@ -5,6 +5,7 @@ import csv
 import json
 import os
 import shlex
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -297,6 +298,27 @@ def test_a_failing_trial_is_recorded_while_the_others_finish(tmp_path, capsys):
     retried = json.loads((folder / "summary.json").read_text())["provenance"]
     assert (first["command"], retried["command"]) == (commands[0], commands[2])  # the trial's sweep command
     assert all(i[k] == first[k] for i in invocations for k in ("corerl_version", "git_commit", "versions", "machine"))
+
+
+def test_each_trial_is_archived_as_it_finishes_and_a_rerun_archives_what_is_missing(tmp_path, capsys):
+    out, kept = tmp_path / "s", tmp_path / "kept"
+    argv = ["sweep", "--tasks", "metaworld/drawer-open", "--methods", "env-dense", "--seeds", "0"]
+    argv += ["--preset", "smoke", "--steps", "600", "--out", str(out), "--engine", "local"]
+    assert main([*argv, "--archive", str(out / "inside")]) == 2  # refused before any work
+    assert "must not lie inside one another" in capsys.readouterr().err and not out.exists()
+    assert main([*argv, "--archive", str(kept)]) == 0
+    name = "metaworld-drawer-open_env-dense_s0"
+    assert "archived in" in capsys.readouterr().err
+    summary = json.loads((kept / name / "summary.json").read_text())
+    assert summary == json.loads((out / name / "summary.json").read_text())
+    assert (out / name / "checkpoints").is_dir() and not (kept / name / "checkpoints").exists()
+    assert (
+        json.loads((kept / "sweep.json").read_text())["trials"]
+        == json.loads((out / "sweep.json").read_text())["trials"]
+    )
+    shutil.rmtree(kept / name)
+    assert main([*argv, "--archive", str(kept)]) == 0  # nothing to run, the missing copy made again
+    assert (kept / name / "summary.json").exists()
 
 
 def test_a_trial_run_by_another_process_is_left_alone_and_not_failed(tmp_path, capsys):

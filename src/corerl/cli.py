@@ -258,6 +258,8 @@ def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
         torch_threads=args.torch_threads,
         retry_failed=args.retry_failed,
         status_every=args.status_every,
+        archive_to=args.archive,
+        archive_videos=args.archive_videos,
     )
     print(json.dumps(counts))
     return 0 if counts["done"] == counts["trials"] else 1  # failed, or run by another process

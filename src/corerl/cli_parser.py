@@ -69,6 +69,15 @@ def _add_sweep(sub) -> None:
         "(e.g. --set rrm.kl_weight=0,5); repeatable",
     )
     grid.add_argument("--out", type=Path, required=True, metavar="DIR", help="the sweep folder (rerun: the same)")
+    grid.add_argument(
+        "--archive",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="copy each trial into DIR as it finishes, as `corerl archive --no-videos` does (no checkpoints, "
+        "TensorBoard logs or label databases), with sweep.json; finished trials not yet there first",
+    )
+    grid.add_argument("--archive-videos", action="store_true", help="with --archive: also copy the videos")
     place = sweep.add_argument_group("placement")
     place.add_argument(
         "--engine",

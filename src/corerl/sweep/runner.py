@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -139,18 +140,24 @@ def run_sweep(
     retry_failed: bool = False,
     status_every: float = 30.0,
     write: Callable[[str], None] | None = None,
+    archive_to: Path | None = None,
+    archive_videos: bool = False,
 ) -> dict[str, int]:
     """Run every trial of ``grid`` not yet done into ``out``; returns the counts ``{"done", "failed", "ran"}``.
 
     Finished trials are skipped, started ones continue from their checkpoints, failed ones are skipped unless
     ``retry_failed``. A trial that fails is recorded (``failed.json``) while the others go on. SIGTERM stops the
     sweep as Ctrl-C does (``KeyboardInterrupt``): the running trials are stopped, none is recorded as failed, and
-    the same command resumes them.
+    the same command resumes them. ``archive_to``: each trial is copied there as it finishes (as ``corerl archive``
+    does, videos only with ``archive_videos``), with the manifest; finished trials not yet there are copied first.
     """
     write = write or (lambda text: print(text, file=sys.stderr, flush=True))
     plan = plan_sweep(grid, out, resources, torch_threads)
+    keep = None if archive_to is None else _Archiver(out, Path(archive_to), archive_videos, write)
     out.mkdir(parents=True, exist_ok=True)
     _write_manifest(out, grid, plan, command, resources)
+    if keep is not None:
+        keep.catch_up(plan)
     todo = []
     for trial in plan:
         folder = out / trial.name
@@ -180,7 +187,10 @@ def run_sweep(
                     running[engine.submit(str(out / trial.name), to_json(trial.config), command)] = trial
                     submitted += 1
                 for handle in engine.wait(list(running), timeout=max(0.5, min(status_every, 5.0))):
-                    _finished(running.pop(handle), engine.result(handle), out, write)
+                    trial, result = running.pop(handle), engine.result(handle)
+                    _finished(trial, result, out, write)
+                    if keep is not None and result["status"] == "done":
+                        keep.copy(trial.name)
                 if time.time() - last >= status_every:
                     write(progress.line({t.name for t in running.values()}))
                     last = time.time()
@@ -192,6 +202,33 @@ def run_sweep(
         engine.shutdown(interrupted)
     write(progress.line(set()) + _failed_hint(out, plan))
     return _counts(out, plan, ran=submitted)
+
+
+class _Archiver:
+    """Copies finished trials of sweep ``out`` into ``target`` (without checkpoints, TensorBoard logs and label
+    databases), and the manifest beside them."""
+
+    def __init__(self, out: Path, target: Path, videos: bool, write: Callable[[str], None]) -> None:
+        a, b = out.resolve(), target.resolve()
+        if a == b or a in b.parents or b in a.parents:
+            raise ConfigError(f"--archive {target} and the sweep folder {out} must not lie inside one another")
+        if target.exists() and not target.is_dir():
+            raise ConfigError(f"--archive {target} is not a folder")
+        self.out, self.target, self.videos, self.write = out, target, videos, write
+
+    def catch_up(self, plan: list[Trial]) -> None:
+        for trial in plan:
+            done = trial_state(self.out / trial.name, trial.config.steps)[0] == "done"
+            if done and not (self.target / trial.name / "summary.json").exists():
+                self.copy(trial.name)
+
+    def copy(self, name: str) -> None:
+        from corerl.archive import archive
+
+        self.target.mkdir(parents=True, exist_ok=True)
+        archive([self.out / name], self.target, videos=self.videos)
+        shutil.copy2(self.out / MANIFEST, self.target / MANIFEST)
+        self.write(f"  trial {name} archived in {self.target}")
 
 
 def _finished(trial: Trial, result: dict, out: Path, write: Callable[[str], None]) -> None:
