@@ -76,7 +76,7 @@ def test_the_report_gives_p_core_over_each_other_method_and_writes_a_performance
 def test_the_report_gives_each_rows_labels_against_ground_truth(tmp_path, capsys):
     from corerl.cli import main
 
-    shares = [(60.0, 10.0, 30.0, 0.5), (40.0, 20.0, 40.0, float("nan"))]  # two seeds, one without scores
+    shares = [(60.0, 10.0, 30.0, 0.5), (40.0, 20.0, 40.0, None)]  # two seeds, one without scores (rho None)
     for seed, (correct, incorrect, none, rho) in enumerate(shares):
         folder = tmp_path / f"core_s{seed}"
         _finished_run(folder, "metaworld/drawer-open", "core", "CoRe", seed, 1.0)

@@ -171,6 +171,7 @@ def test_refinement_keeps_the_incumbent_unless_strictly_better_and_relabels_only
 
     def propose(task, best, feedback, k):  # the first refinement: copies of the incumbent; the second: reach
         newest.append(set(trainer.buffer.episode[trainer.recent_indices(1)].tolist()))
+        assert trainer.recent_success(1) == float(trainer._ending.success)  # the same episode's success
         return [best] * k if trainer.step == config.frm.update_every else [reach] * k
 
     trainer.modules["formal"].search.proposer.propose = propose

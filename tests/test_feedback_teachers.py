@@ -274,7 +274,7 @@ def test_video_labeler_never_turns_failures_into_labels(vlm_setup, tmp_path):
     strict=True,
     reason="measured 2026-12-20 with button-press as MetaWorld's top-down button: 7-task mean 50.5 / 12.5 / "
     "37.0 %, rho 0.50, no preference 0.5 points outside the tolerance. The expert presses the button early and it "
-    "stays down, so 70 % of button-press's pairs have tied true progress (both clips done) and it answers no "
+    "stays down, so 68 % of button-press's pairs have tied true progress (both clips done) and it answers no "
     "preference on 61.5 % (docs/evidence/teacher-ties.py); the teacher is deliberately not re-tuned for it",
 )
 def test_simulated_vlm_mean_over_the_7_metaworld_tasks_stays_near_the_papers_fig5():

@@ -282,16 +282,19 @@ def test_a_failing_trial_is_recorded_while_the_others_finish(tmp_path, capsys):
     (folder / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
     argv = ["sweep", "--tasks", "metaworld/drawer-open", "--methods", "env-dense", "--seeds", "0,1"]
     argv += ["--preset", "smoke", "--steps", "600", "--out", str(out), "--engine", "local"]
-    assert main(argv) == 1
+    kept = ["--archive", str(tmp_path / "kept")]
+    assert main([*argv, *kept]) == 1
     assert json.loads(capsys.readouterr().out.strip())["failed"] == 1
     assert "CheckpointError" in json.loads((folder / "failed.json").read_text())["error"]
     assert (out / "metaworld-drawer-open_env-dense_s0" / "summary.json").exists()
+    assert (tmp_path / "kept" / broken.name / "failed.json").exists()  # archived as corerl archive keeps it
+    assert (tmp_path / "kept" / "metaworld-drawer-open_env-dense_s0" / "summary.json").exists()
     assert main(argv) == 1  # a failed trial stays failed until --retry-failed
     (folder / "checkpoints" / "latest.pt").unlink()
     assert main([*argv, "--retry-failed"]) == 0
     assert json.loads((folder / "summary.json").read_text())["steps"] == 600
     assert not (folder / "failed.json").exists()
-    commands = ["corerl " + shlex.join(a) for a in (argv, argv, [*argv, "--retry-failed"])]
+    commands = ["corerl " + shlex.join(a) for a in ([*argv, *kept], argv, [*argv, "--retry-failed"])]
     invocations = json.loads((out / "sweep.json").read_text())["invocations"]
     assert [i["command"] for i in invocations] == commands  # each with its provenance record
     first = json.loads((out / "metaworld-drawer-open_env-dense_s0" / "summary.json").read_text())["provenance"]
@@ -306,6 +309,8 @@ def test_each_trial_is_archived_as_it_finishes_and_a_rerun_archives_what_is_miss
     argv += ["--preset", "smoke", "--steps", "600", "--out", str(out), "--engine", "local"]
     assert main([*argv, "--archive", str(out / "inside")]) == 2  # refused before any work
     assert "must not lie inside one another" in capsys.readouterr().err and not out.exists()
+    assert main([*argv, "--archive-videos"]) == 2
+    assert "--archive-videos needs --archive DIR" in capsys.readouterr().err and not out.exists()
     assert main([*argv, "--archive", str(kept)]) == 0
     name = "metaworld-drawer-open_env-dense_s0"
     assert "archived in" in capsys.readouterr().err

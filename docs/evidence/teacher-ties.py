@@ -25,9 +25,11 @@ for task in sys.argv[1:]:
 
     done = np.mean([min(completion(p.first)[-1], completion(p.second)[-1]) > 0.93 for p in pairs])
     unstarted = np.mean([max(completion(p.first).max(), completion(p.second).max()) < 0.25 for p in pairs])
-    tied = np.mean([abs(p.first.progress.mean() - p.second.progress.mean()) < 0.01 for p in pairs])
+    gaps = np.array([abs(p.first.progress.mean() - p.second.progress.mean()) for p in pairs])
+    tied, exact = np.mean(gaps < 0.01), np.mean(gaps <= 1e-6)  # within 0.01; the label statistics' own tie
     no_pref = np.mean([label.y == NO_PREFERENCE for label in labels if label is not None])
     print(
         f"{task}: both clips end done {100 * done:.1f} %, neither started {100 * unstarted:.1f} %, "
-        f"true progress tied {100 * tied:.1f} %, no preference {100 * no_pref:.1f} %"
+        f"true progress within 0.01 {100 * tied:.1f} % (tied exactly {100 * exact:.1f} %), "
+        f"no preference {100 * no_pref:.1f} %"
     )

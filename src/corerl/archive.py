@@ -53,7 +53,7 @@ def archive(sources: list[Path], out: Path, labels: bool = False, videos: bool =
 
     Raises:
         ConfigError: A source is not a folder, ``out`` is not a folder, a source and ``out`` (or two sources) lie
-            inside one another, two runs would land on one name, or no finished run is found.
+            inside one another, two runs would land on one name, or no finished or failed run is found.
     """
     plan, done = _plan(sources, Path(out).resolve())
     for source, target, failed in plan:
@@ -100,8 +100,8 @@ def _plan(sources: list[Path], out: Path) -> tuple[list[tuple[Path, Path, bool]]
                 (done.failed if failed else done.runs).append(name)
             else:
                 done.unfinished.append(name)
-    if not done.runs:
-        raise ConfigError(f"no finished run (no {SUMMARY}) in {', '.join(str(s) for s in sources)}")
+    if not done.runs and not done.failed:
+        raise ConfigError(f"no finished run (no {SUMMARY}) or failed one in {', '.join(str(s) for s in sources)}")
     return plan, done
 
 

@@ -3,7 +3,9 @@
 - ``relabel``: a typical 3-component formal-reward program over N transitions, batched in the sandbox vs the
   per-transition loop (timed on a slice, extrapolated), the paper's relabel of the whole buffer.
 - ``render``: per-frame cost of the fast renderer (shadows, reflections, MSAA off) vs MuJoCo's defaults.
-- ``reward-model``: residual CNN ensemble, members in sequence (channels-last) vs one grouped convolution.
+- ``reward-model``: the residual CNN ensemble's training pass and a relabel chunk's scoring with glibc's default
+  allocator vs corerl's retained memory (fresh processes, taking turns); members in sequence vs one grouped
+  convolution.
 - ``memory``: peak RSS of a ``core`` run configured for 500k MetaWorld steps with every buffer filled.
 - ``frames``: a short ``core`` run storing 48 px frames (corerl) vs 300 px (the authors' code): time and memory.
 """

@@ -231,6 +231,8 @@ def _cmd_archive(args: argparse.Namespace) -> None:
 def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     from corerl.sweep import Grid, Resources, parse_set, plan_sweep, run_sweep
 
+    if args.archive_videos and args.archive is None:
+        raise ConfigError("--archive-videos needs --archive DIR")
     overrides = parse_set(args.settings)
     if args.steps is not None:
         if "steps" in overrides:

@@ -24,7 +24,7 @@ from corerl.config import (
 )
 
 ADVANCED: dict[type, frozenset[str]] = {
-    TrainConfig: frozenset({"reward_batch", "buffer_capacity", "video_size", "progress_bar"}),
+    TrainConfig: frozenset({"reward_batch", "buffer_capacity", "video_size", "progress_bar", "retain_freed_memory"}),
     SACConfig: frozenset({"alpha_lr", "init_temperature", "tau", "target_update_every", "log_std_min", "log_std_max"}),
     TeacherConfig: frozenset(
         {"noise_scale", "threshold_scale", "not_started", "depth_weight", "confusions", "score_noise", "score_step"}
@@ -41,18 +41,20 @@ ADVANCED: dict[type, frozenset[str]] = {
 the reward models' finer knobs, the sandbox limits): accepted all the same."""
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit code 2 (no usage dump)."""
+
     def error(self, message: str) -> None:  # one line, exit 2, no usage dump
         sys.stderr.write(f"corerl: error: {message}\n")
         raise SystemExit(2)
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter):
+class Formatter(argparse.RawDescriptionHelpFormatter):
     """Descriptions kept as written (pre-wrapped); a flag too long for the help column starts its help on its own
     line (two spaces after it), the rest in the column."""
 
     def __init__(self, prog: str) -> None:
-        super().__init__(prog, max_help_position=34, width=_width())
+        super().__init__(prog, max_help_position=34, width=help_width())
 
     def _split_lines(self, text: str, width: int) -> list[str]:
         return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
@@ -70,28 +72,30 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
         return super()._format_action(action)
 
 
-def _width() -> int:
+def help_width() -> int:
+    """Columns of the help: the terminal's, within 60 to 118."""
     return max(60, min(shutil.get_terminal_size().columns, 120) - 2)
 
 
 def _heading(name: str, note: str) -> str:
     """A help group's title: its flags' prefix and what the section is, wrapped (argparse adds the colon)."""
-    return textwrap.fill(f"{name}  {note.rstrip('.')}", _width(), subsequent_indent="    ", break_on_hyphens=False)
+    return textwrap.fill(f"{name}  {note.rstrip('.')}", help_width(), subsequent_indent="    ", break_on_hyphens=False)
 
 
-def _wrap(text: str, indent: str = "  ") -> str:
-    return textwrap.fill(text, _width(), initial_indent=indent, subsequent_indent=indent, break_on_hyphens=False)
+def wrap_text(text: str, indent: str = "  ") -> str:
+    """``text`` wrapped to :func:`help_width`, every line indented by ``indent``."""
+    return textwrap.fill(text, help_width(), initial_indent=indent, subsequent_indent=indent, break_on_hyphens=False)
 
 
-def _command(sub, name: str, summary: str, description: str | None = None, **kwargs) -> argparse.ArgumentParser:
+def add_command(sub, name: str, summary: str, description: str | None = None, **kwargs) -> argparse.ArgumentParser:
     """Subcommand ``name``: ``summary`` in ``corerl --help``'s list, ``description`` (default: the summary) atop its
     own ``--help``."""
     text = description or summary[0].upper() + summary[1:] + "."
-    kwargs.setdefault("formatter_class", _Formatter)
-    return sub.add_parser(name, help=summary.replace("%", "%%"), description=_wrap(text, ""), **kwargs)
+    kwargs.setdefault("formatter_class", Formatter)
+    return sub.add_parser(name, help=summary.replace("%", "%%"), description=wrap_text(text, ""), **kwargs)
 
 
-def _int_at_least(low: int):
+def int_at_least(low: int):
     """argparse type: an integer >= ``low`` (the error names the flag, as argparse adds it)."""
 
     def parse(text: str) -> int:
@@ -112,7 +116,7 @@ def _shown(value) -> str:
     return json.dumps(value)
 
 
-def _add_section(
+def add_section(
     parser: argparse.ArgumentParser,
     section,
     prefix: str,
@@ -149,9 +153,9 @@ def _add_section(
         else:
             doc = docs.get(name, "")
             text = first_sentence(doc) if brief else doc
-            _add_flag(group, prefix + name, spec, default, text, shown=listed and name not in advanced)
+            add_flag(group, prefix + name, spec, default, text, shown=listed and name not in advanced)
     for name in nested:
-        _add_section(parser, getattr(section, name), f"{prefix}{name}.", field_docs(cls)[name], same_as, shown, brief)
+        add_section(parser, getattr(section, name), f"{prefix}{name}.", field_docs(cls)[name], same_as, shown, brief)
 
 
 _SENTENCE_END = re.compile(r"(?<=[.!?])(?<!e\.g\.)(?<!i\.e\.)(?<!\bvs\.)\s+")
@@ -162,7 +166,7 @@ def first_sentence(doc: str) -> str:
     return _SENTENCE_END.split(" ".join(doc.split()), maxsplit=1)[0]
 
 
-def _add_flag(group, path: str, spec, default, doc: str, metavar: str | None = None, shown: bool = True) -> None:
+def add_flag(group, path: str, spec, default, doc: str, metavar: str | None = None, shown: bool = True) -> None:
     """The flag of field ``path``: help = ``doc``, the default shown and the accepted values (unless choices)."""
     accepted = spec.describe() if spec.choices is None else ""
     shown_default = f"(default: {_shown(default)}{'; ' + accepted if accepted else ''})"

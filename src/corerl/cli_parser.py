@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from corerl.cli_flags import _add_section, _command, _Formatter, _int_at_least, _Parser, _wrap
-from corerl.cli_train import DEFAULT_PRESET, _add_train, _preset_flag
+from corerl.cli_flags import Formatter, Parser, add_command, add_section, int_at_least, wrap_text
+from corerl.cli_train import DEFAULT_PRESET, add_train, preset_flag
 from corerl.config import PRESETS, FormalConfig, HumanConfig, ResidualConfig, TeacherConfig
 from corerl.provenance import corerl_version
 
@@ -29,19 +29,19 @@ def _rollout_flags(parser: argparse.ArgumentParser, pairs: int) -> None:
     """Flags shared by the stand-alone analyses: rollouts, labelled pairs, teacher, seed, output folder."""
     parser.add_argument("--task", default="metaworld/sweep-into", help="task to roll out")
     parser.add_argument(
-        "--pairs", "--labels", dest="pairs", type=_int_at_least(1), default=pairs, help="segment pairs to label"
+        "--pairs", "--labels", dest="pairs", type=int_at_least(1), default=pairs, help="segment pairs to label"
     )
     parser.add_argument(
-        "--episodes", type=_int_at_least(1), default=20, help="rollout episodes (random mixed with the expert)"
+        "--episodes", type=int_at_least(1), default=20, help="rollout episodes (random mixed with the expert)"
     )
-    parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of rollouts, sampling and teacher")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of rollouts, sampling and teacher")
     parser.add_argument("--out", type=Path, default=None, help="folder for outputs, cache and query logs")
     parser.add_argument("--teacher", dest="teacher.teacher", metavar="NAME", help="= --teacher.teacher")
-    _add_section(parser, TeacherConfig(), "teacher.", TeacherConfig.__doc__ or "")
+    add_section(parser, TeacherConfig(), "teacher.", TeacherConfig.__doc__ or "")
 
 
 def _add_sweep(sub) -> None:
-    sweep = _command(
+    sweep = add_command(
         sub,
         "sweep",
         "run a grid of tasks x methods x seeds (x settings) into one folder, resumably (Ray or local)",
@@ -55,10 +55,10 @@ def _add_sweep(sub) -> None:
     grid.add_argument("--tasks", required=True, help="comma-separated task names (corerl tasks)")
     grid.add_argument("--methods", required=True, help="comma-separated method names (corerl methods)")
     grid.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default: 0,1,2)")
-    _preset_flag(
+    preset_flag(
         grid, DEFAULT_PRESET, f"settings every trial starts from: {', '.join(PRESETS)} (default: {DEFAULT_PRESET})"
     )
-    grid.add_argument("--steps", type=_int_at_least(1), default=None, help="= --set steps=N")
+    grid.add_argument("--steps", type=int_at_least(1), default=None, help="= --set steps=N")
     grid.add_argument(
         "--set",
         dest="settings",
@@ -99,14 +99,14 @@ def _add_sweep(sub) -> None:
     )
     place.add_argument(
         "--max-concurrent",
-        type=_int_at_least(1),
+        type=int_at_least(1),
         default=None,
         metavar="N",
         help="at most this many trials at once, e.g. for a provider's rate or budget (default: as many as fit)",
     )
     place.add_argument(
         "--torch-threads",
-        type=_int_at_least(1),
+        type=int_at_least(1),
         default=None,
         metavar="T",
         help="torch threads per trial (default: its CPUs)",
@@ -131,21 +131,21 @@ def build_parser(
 ) -> argparse.ArgumentParser:
     """The ``corerl`` parser; ``train --help`` shows ``preset_name``'s defaults and the sections ``method`` reads
     given the ``values`` of :func:`requested_values` (every section with ``show_all``)."""
-    parser = _Parser(
+    parser = Parser(
         prog="corerl",
-        description=_wrap(
+        description=wrap_text(
             "CoRe and its baselines: preference-aligned RL on MetaWorld and deformable tasks, with a reward program "
             "written by an LLM (the formal reward) plus a reward model learned from VLM preferences (the residual).",
             "",
         ),
         epilog=_EPILOG,
-        formatter_class=_Formatter,
+        formatter_class=Formatter,
     )
     parser.add_argument(
         "--version", action="version", version=f"corerl {corerl_version()}", help="print corerl's version and exit"
     )
-    sub = parser.add_subparsers(dest="command", title="commands", metavar="COMMAND", parser_class=_Parser)
-    tasks = _command(
+    sub = parser.add_subparsers(dest="command", title="commands", metavar="COMMAND", parser_class=Parser)
+    tasks = add_command(
         sub,
         "tasks",
         "list the tasks",
@@ -155,14 +155,14 @@ def build_parser(
     tasks.add_argument(
         "--all", action="store_true", help="also every other MetaWorld v3 task (each needs --task.description)"
     )
-    _command(
+    add_command(
         sub,
         "methods",
         "list the methods",
         "The methods: name, the paper-table row each reproduces and what it does.",
     )
-    _add_train(sub, preset_name, method, show_all, values)
-    evaluate = _command(
+    add_train(sub, preset_name, method, show_all, values)
+    evaluate = add_command(
         sub,
         "eval",
         "evaluate a run's policy into a folder of its own (never rewrites the run's files), with a video",
@@ -170,17 +170,17 @@ def build_parser(
         "folder of its own; the run's files are never rewritten.",
     )
     evaluate.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the run folder (its latest checkpoint)")
-    evaluate.add_argument("--episodes", type=_int_at_least(1), default=10, help="evaluation episodes (default: 10)")
+    evaluate.add_argument("--episodes", type=int_at_least(1), default=10, help="evaluation episodes (default: 10)")
     evaluate.add_argument(
         "--out", type=Path, default=None, metavar="DIR", help="result folder (default: RUN_DIR/eval/<time>)"
     )
     evaluate.add_argument(
         "--seed",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         default=None,
         help="environment seed (default: the run's evaluation seed, seed + 1000003)",
     )
-    export = _command(
+    export = add_command(
         sub,
         "export",
         "write a run's policy as a standalone TorchScript or ONNX actor + JSON",
@@ -192,7 +192,7 @@ def build_parser(
         "--format", choices=["torchscript", "onnx"], default="torchscript", help="(default: torchscript)"
     )
     export.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder (default: RUN_DIR/export)")
-    quality = _command(
+    quality = add_command(
         sub,
         "reward-quality",
         "each run's learned reward along held-out expert trajectories: rho with progress and a plot (Fig. 6)",
@@ -208,10 +208,10 @@ def build_parser(
         help="run folders (at their last checkpoint), a sweep folder, or folders holding runs",
     )
     quality.add_argument(
-        "--episodes", type=_int_at_least(1), default=10, help="held-out expert episodes per task (default: 10)"
+        "--episodes", type=int_at_least(1), default=10, help="held-out expert episodes per task (default: 10)"
     )
     quality.add_argument("--out", type=Path, default=None, help="folder of reward_quality.png (default: the first)")
-    heat = _command(
+    heat = add_command(
         sub,
         "heatmap",
         "each learned reward over a grid of the task object's positions, one PNG per method (Fig. 7)",
@@ -222,9 +222,9 @@ def build_parser(
         "run_dirs", type=Path, nargs="+", metavar="RUN_DIR", help="run folders, a sweep folder, or folders holding runs"
     )
     heat.add_argument("--task", default=None, help="only the runs of this task (default: every task among them)")
-    heat.add_argument("--resolution", type=_int_at_least(2), default=15, help="grid points per axis (default: 15)")
+    heat.add_argument("--resolution", type=int_at_least(2), default=15, help="grid points per axis (default: 15)")
     heat.add_argument("--out", type=Path, default=None, help="folder of the PNGs (default: the first given)")
-    stats = _command(
+    stats = add_command(
         sub,
         "teacher-stats",
         "label quality of a teacher against true progress (paper Fig. 5)",
@@ -233,10 +233,10 @@ def build_parser(
         usage=_ANALYSIS_USAGE,
     )
     _rollout_flags(stats, pairs=1000)
-    stats.add_argument("--segment", type=_int_at_least(1), default=20, help="segment length")
-    stats.add_argument("--batch", type=_int_at_least(1), default=20, help="pairs per query session")
-    _add_section(stats, HumanConfig(), "human.", (HumanConfig.__doc__ or "") + " Default --out with it: runs/.")
-    frm = _command(
+    stats.add_argument("--segment", type=int_at_least(1), default=20, help="segment length")
+    stats.add_argument("--batch", type=int_at_least(1), default=20, help="pairs per query session")
+    add_section(stats, HumanConfig(), "human.", (HumanConfig.__doc__ or "") + " Default --out with it: runs/.")
+    frm = add_command(
         sub,
         "frm",
         "the formal-reward search alone on labelled rollouts (F_p per candidate)",
@@ -254,10 +254,10 @@ def build_parser(
         help="the task description the proposer reads instead of the task's own (one line; needed by a task "
         "outside the paper's, corerl tasks --all)",
     )
-    frm.add_argument("--iterations", type=_int_at_least(1), default=5, help="searches")
-    frm.add_argument("--candidates", type=_int_at_least(1), default=4, help="candidates per search")
-    _add_section(frm, FormalConfig(), "frm.", FormalConfig.__doc__ or "")
-    rrm = _command(
+    frm.add_argument("--iterations", type=int_at_least(1), default=5, help="searches")
+    frm.add_argument("--candidates", type=int_at_least(1), default=4, help="candidates per search")
+    add_section(frm, FormalConfig(), "frm.", FormalConfig.__doc__ or "")
+    rrm = add_command(
         sub,
         "rrm",
         "learn a residual reward from labelled rollouts, session by session; rho",
@@ -284,15 +284,15 @@ def build_parser(
     )
     rrm.add_argument(
         "--model-seed",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         default=None,
         metavar="K",
         help="seed of the reward models' initialisation and minibatch order alone (default: --seed); the rollouts, "
         "labels and held-out trajectories stay those of --seed",
     )
-    rrm.add_argument("--frame-size", type=_int_at_least(8), default=48, help="frame side the reward model consumes")
-    _add_section(rrm, ResidualConfig(), "rrm.", ResidualConfig.__doc__ or "")
-    bench = _command(
+    rrm.add_argument("--frame-size", type=int_at_least(8), default=48, help="frame side the reward model consumes")
+    add_section(rrm, ResidualConfig(), "rrm.", ResidualConfig.__doc__ or "")
+    bench = add_command(
         sub,
         "bench",
         "benchmarks, each beside its baseline, printed as a ratio",
@@ -320,7 +320,7 @@ def build_parser(
     )
     bench.add_argument(
         "--steps",
-        type=_int_at_least(1),
+        type=int_at_least(1),
         default=None,
         help="env steps (sac 2000, profile 1000, overhead 6000, frames 4000, layout 4000 per run, learning 200k), "
         "transitions (relabel 500k) or run length (memory)",
@@ -332,13 +332,13 @@ def build_parser(
     )
     bench.add_argument(
         "--threads",
-        type=_int_at_least(1),
+        type=int_at_least(1),
         default=None,
         help="torch threads (overhead, reward-model: default 2; profile: 1; sac: only this count instead of 1 and 2)",
     )
     bench.add_argument("--json", action="store_true", help="sac, profile: print the result as JSON")
     bench.add_argument(
-        "--repeats", type=_int_at_least(1), default=3, help="sac: runs per learner, taking turns (default 3)"
+        "--repeats", type=int_at_least(1), default=3, help="sac: runs per learner, taking turns (default 3)"
     )
     bench.add_argument(
         "--learners",
@@ -346,13 +346,13 @@ def build_parser(
         default=None,
         help="sac: comma-separated subset of corerl,corerl-autograd,sb3,sbx (default: all)",
     )
-    bench.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of both learners (learning)")
+    bench.add_argument("--seed", type=int_at_least(0), default=0, help="seed of both learners (learning)")
     bench.add_argument(
-        "--eval-every", type=_int_at_least(1), default=10_000, help="steps between evaluations (learning)"
+        "--eval-every", type=int_at_least(1), default=10_000, help="steps between evaluations (learning)"
     )
     bench.add_argument("--out", default="runs/bench-learning", help="folder of the runs and the plot (learning)")
     _add_sweep(sub)
-    report = _command(
+    report = add_command(
         sub,
         "report",
         "paper-style tables (mean ± std, IQM with 95% CI, steps to 80%, feedback and cost), one row per run, "
@@ -374,7 +374,7 @@ def build_parser(
         default="",
         help="settings that split rows even where they are pooled by default, e.g. sac.update,torch_threads",
     )
-    keep = _command(
+    keep = add_command(
         sub,
         "archive",
         "copy the results of finished runs or sweeps, without checkpoints, TensorBoard logs or label databases",
@@ -391,7 +391,7 @@ def build_parser(
         help="also copy each run's preferences.sqlite and query_cache.sqlite (snapshots)",
     )
     keep.add_argument("--no-videos", action="store_true", help="leave out every .mp4 (e.g. to commit the archive)")
-    agree = _command(
+    agree = add_command(
         sub,
         "agreement",
         "Cohen's kappa and the confusion table of a folder's stored labels against another label source",

@@ -11,13 +11,13 @@ from pathlib import Path
 
 from corerl.cli_flags import (
     ADVANCED,
-    _add_flag,
-    _add_section,
-    _command,
-    _int_at_least,
-    _width,
-    _wrap,
+    add_command,
+    add_flag,
+    add_section,
     first_sentence,
+    help_width,
+    int_at_least,
+    wrap_text,
 )
 from corerl.config import (
     METHOD_SECTIONS,
@@ -50,7 +50,7 @@ def _train_epilog(name: str, method: str | None, show_all: bool, unlisted: dict[
     lines += [
         textwrap.fill(
             PRESET_DOCS.get(p, "") if show_all else re.split(r"[:;]", PRESET_DOCS.get(p, ""))[0],
-            _width(),
+            help_width(),
             initial_indent=f"  {p:11s} ",
             subsequent_indent=" " * 14,
             break_on_hyphens=False,
@@ -71,14 +71,15 @@ def _train_epilog(name: str, method: str | None, show_all: bool, unlisted: dict[
         f"{listed}; --help-all: every section, each setting in full. Defaults shown: --preset {name}'s, as its run "
         "records them in config.json (`corerl train --preset NAME --help`: another preset's)."
     )
-    return "\n".join([*lines, "", _wrap(note, "")])
+    return "\n".join([*lines, "", wrap_text(note, "")])
 
 
-def _preset_flag(group, default: str | None, help_text: str) -> None:
+def preset_flag(group, default: str | None, help_text: str) -> None:
+    """``--preset NAME`` (one of :data:`~corerl.config.PRESETS`) in ``group``."""
     group.add_argument("--preset", default=default, choices=list(PRESETS), metavar="NAME", help=help_text)
 
 
-def _add_train(
+def add_train(
     sub, preset_name: str, method: str | None = None, show_all: bool = False, values: dict[str, str] | None = None
 ) -> None:
     """``corerl train``: every config field is a flag. The help lists the sections ``method`` reads (none given:
@@ -102,7 +103,7 @@ def _add_train(
         parts = path.split(".")
         return parts[0] in visible and not any(".".join(parts[: i + 1]) in unlisted for i in range(len(parts)))
 
-    train = _command(
+    train = add_command(
         sub,
         "train",
         "train a policy with a method on a task (every setting is a flag)",
@@ -119,7 +120,7 @@ def _add_train(
     run.add_argument(
         "--help-all", action="help", help="show every section's settings in full, not only --method's first sentences"
     )
-    _preset_flag(run, None, f"named settings to start from (listed below; default: {DEFAULT_PRESET})")
+    preset_flag(run, None, f"named settings to start from (listed below; default: {DEFAULT_PRESET})")
     run.add_argument(
         "--config",
         type=Path,
@@ -155,7 +156,7 @@ def _add_train(
         else:
             hide = not show_all and name in ADVANCED[TrainConfig]
             text = docs[name] if show_all else first_sentence(docs[name])
-            _add_flag(run, name, spec, getattr(defaults, name), text, shown=not hide)
+            add_flag(run, name, spec, getattr(defaults, name), text, shown=not hide)
 
     def help_of(dest: str, text: str) -> str:  # a shortcut is listed where the section it sets is
         return text if shown(dest.rpartition(".")[0]) else argparse.SUPPRESS
@@ -166,14 +167,14 @@ def _add_train(
     short.add_argument("--task.description", dest="task_description", metavar="TEXT", help="= --task-description")
     short.add_argument(
         "--frm-iterations",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         default=None,
         metavar="I",
         help=help_of("frm.searches", "preference refinements of the formal reward (FRM^I): sets --frm.searches I+1"),
     )
     same_as: dict[type, str] = {}  # the first listed section of a class has its docs
     for name in sections:
-        _add_section(train, getattr(defaults, name), name + ".", docs[name], same_as, shown, brief=not show_all)
+        add_section(train, getattr(defaults, name), name + ".", docs[name], same_as, shown, brief=not show_all)
 
 
 def _option_of(setting: str) -> str:

@@ -9,8 +9,8 @@ Incomparable labels (y = 0.5) are stored too: F_p and the statistics use them, r
 A stored segment holds what the method saw (observations, actions, frames, simulator states) and, apart from it,
 the ground truth an analysis compares answers with: ``progress`` where :mod:`corerl.truth` filled it in before the
 pair was stored (an analysis's store: ``corerl teacher-stats --out``) or the trainer recorded it through the truth
-channel (``truth``; a run's own store, since 0.2: its summary's ``labels_against_truth``), and ``env_reward`` in
-both, for ``corerl agreement --against scripted``.
+channel (``truth``; a run's own store, for its summary's ``labels_against_truth``), and ``env_reward`` in both,
+for ``corerl agreement --against scripted``.
 Reading hands ground truth back only when asked (``items(truth=True)``, for analyses): the pairs a method's
 modules read carry ``progress=None`` and ``env_reward=None``. Files of corerl 0.2.0, which stored ``env_reward``
 with every segment as if it were part of it, load the same way.

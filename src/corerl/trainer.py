@@ -71,7 +71,8 @@ class Trainer:
         self.method: Method = method or get_method(config.method)
         self.spec = task_spec(config.task, config.task_description)
         torch.set_num_threads(config.torch_threads)
-        retain_freed_memory()
+        if config.retain_freed_memory:
+            retain_freed_memory()
         self.device = torch.device(config.device)
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
@@ -104,6 +105,7 @@ class Trainer:
         self.eval_progress: list[float] = []  # mean ground-truth progress at the end of each evaluation's episodes
         self.last_eval_progress = 0.0
         self.success_history: list[bool] = []
+        self._ending: _Episode | None = None  # the episode that ends at this step, while the step's events run
         self.critic_reset_steps: list[int] = []  # the step of each critic reset (its count seeds the next)
         self.initialized = False
         self._relabels: list[str] = []
@@ -185,16 +187,16 @@ class Trainer:
         return self._render_task
 
     def recent_indices(self, episodes: int) -> np.ndarray:
-        """Buffer indices of the last ``episodes`` training episodes in the buffer, the newest included (at an
-        episode's last step, the one just ended; :meth:`recent_success` counts it once the step's events are done)."""
+        """Buffer indices of the last ``episodes`` finished training episodes, the one ending at this step included
+        (the same episodes :meth:`recent_success` counts; an episode still running is not among them)."""
         stored = self.buffer.episode[: self.buffer.size]
-        if len(stored) == 0:
-            return np.zeros(0, dtype=np.int64)
-        return np.flatnonzero(stored > int(stored.max()) - episodes)
+        finished = self.episode + (self._ending is not None)  # episode ids below this are complete
+        return np.flatnonzero((stored >= finished - episodes) & (stored < finished))
 
     def recent_success(self, episodes: int) -> float:
-        """Training success rate over the last ``episodes`` episodes."""
-        recent = self.success_history[-episodes:]
+        """Training success rate over the last ``episodes`` finished episodes (as :meth:`recent_indices`)."""
+        history = self.success_history + ([bool(self._ending.success)] if self._ending is not None else [])
+        recent = history[-episodes:]
         return float(np.mean(recent)) if recent else 0.0
 
     def log_scalars(self, step: int, values: dict[str, float]) -> None:
@@ -324,8 +326,11 @@ class Trainer:
                 bar.advance()
                 if self.step > cfg.random_steps:
                     self._update(episode)
+                ends = result.terminated or result.truncated or self.step >= cfg.steps
+                self._ending = episode if ends else None
                 self._scheduled_events()
-                if result.terminated or result.truncated or self.step >= cfg.steps:
+                self._ending = None
+                if ends:
                     self._end_episode(episode, bar, stop)
                     episode = None
         finally:

@@ -4,8 +4,9 @@ Ground truth exists so that offline teachers can simulate a labeler and analyses
 method's decision: reward modules see the buffer through :class:`~corerl.interface.BufferView`, which has no
 progress and refuses the environment reward columns to every method but the ones whose reward they are
 (``env-dense``, ``env-sparse``), and the segments they sample carry ``progress=None`` and ``env_reward=None``. The
-trainer owns one :class:`GroundTruth` and hands it only to the offline stand-ins it builds (:func:`with_truth`) and
-to logs. An offline stand-in still uses only what its real counterpart would receive: the scripted teacher (B-Pref's
+trainer owns one :class:`GroundTruth` and hands it only to the offline stand-ins it builds (:func:`with_truth`), to
+logs and to its preference store, which records each stored segment's progress and env reward for analyses (the
+summary's ``labels_against_truth``, ``corerl agreement``) and hands neither back to a module. An offline stand-in still uses only what its real counterpart would receive: the scripted teacher (B-Pref's
 simulated labeler) reads ``env_reward``, the simulated VLM and rater read the shown frames and neither.
 """
 

@@ -115,7 +115,8 @@ def label_truth_table(groups) -> list[str]:
     for (row, task), found in cells.items():
 
         def mean(key: str, found=found) -> float:
-            return float(np.nanmean([float(s.get(key, np.nan)) for s in found]))
+            values = [float(s[key]) for s in found if s.get(key) is not None and s[key] == s[key]]
+            return float(np.mean(values)) if values else float("nan")
 
         shares = " | ".join(f"{mean(k + '_pct'):.1f}" for k in ("correct", "incorrect", "no_preference"))
         rho = mean("score_spearman")

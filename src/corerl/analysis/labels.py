@@ -48,4 +48,5 @@ def stored_label_stats(store) -> dict | None:
     if not items:
         return None
     stats = label_stats([p for p, _ in items], [pref for _, pref in items])
-    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in stats.items()}
+    # rho is NaN without scores (e.g. the scripted teacher): None, as JSON has no NaN
+    return {k: (None if v != v else round(v, 4)) if isinstance(v, float) else v for k, v in stats.items()}

@@ -499,6 +499,10 @@ class TrainConfig:
     """Also log to TensorBoard (``tb/`` in the run folder)."""
     torch_threads: Count = 2
     """torch CPU threads for the SAC update (the machine's core count is a good start)."""
+    retain_freed_memory: bool = True
+    """Keep freed memory in the process for reuse (glibc): the reward model's large batches then stop page-faulting
+    afresh each time (:func:`corerl.machine.retain_freed_memory`). It applies to the whole process, for its life, and
+    keeps its resident size at the peak; ``--no-retain-freed-memory`` leaves the allocator as it was."""
     device: Device = "cpu"
     """torch device for networks and replay buffer (``cpu`` or ``cuda``)."""
     progress_bar: bool = True

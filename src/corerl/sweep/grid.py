@@ -13,7 +13,9 @@ from corerl.config import TrainConfig, apply_overrides, field_specs, flag, from_
 from corerl.errors import ConfigError
 from corerl.run_checks import check_run
 
-BOOKKEEPING = ("seed", "torch_threads", "device", "progress_bar", "tensorboard", "checkpoint_every")
+BOOKKEEPING = (
+    "seed", "torch_threads", "device", "progress_bar", "tensorboard", "checkpoint_every", "retain_freed_memory",
+)  # fmt: skip
 """Top-level settings that choose where and how a run is computed, not what it learns: ``corerl report`` pools runs
 that differ only in these (the seed is what it pools over; the others leave the learning as it is)."""
 SAME_LEARNING = ("sac.update",)

@@ -189,7 +189,7 @@ def run_sweep(
                 for handle in engine.wait(list(running), timeout=max(0.5, min(status_every, 5.0))):
                     trial, result = running.pop(handle), engine.result(handle)
                     _finished(trial, result, out, write)
-                    if keep is not None and result["status"] == "done":
+                    if keep is not None and result["status"] in ("done", "failed"):
                         keep.copy(trial.name)
                 if time.time() - last >= status_every:
                     write(progress.line({t.name for t in running.values()}))
@@ -218,16 +218,23 @@ class _Archiver:
 
     def catch_up(self, plan: list[Trial]) -> None:
         for trial in plan:
-            done = trial_state(self.out / trial.name, trial.config.steps)[0] == "done"
-            if done and not (self.target / trial.name / "summary.json").exists():
+            state = trial_state(self.out / trial.name, trial.config.steps)[0]
+            copied = {"done": "summary.json", "failed": FAILED}.get(state)
+            if copied and not (self.target / trial.name / copied).exists():
                 self.copy(trial.name)
 
     def copy(self, name: str) -> None:
+        """Archive trial ``name`` (a failed one keeps its settings, error, log and curve, as ``corerl archive``
+        does); a copy that fails is one line, and the sweep goes on (a rerun copies it then)."""
         from corerl.archive import archive
 
-        self.target.mkdir(parents=True, exist_ok=True)
-        archive([self.out / name], self.target, videos=self.videos)
-        shutil.copy2(self.out / MANIFEST, self.target / MANIFEST)
+        try:
+            self.target.mkdir(parents=True, exist_ok=True)
+            archive([self.out / name], self.target, videos=self.videos)
+            shutil.copy2(self.out / MANIFEST, self.target / MANIFEST)
+        except (OSError, ConfigError) as err:
+            self.write(f"  trial {name} not archived: {err} (a rerun of the command copies it)")
+            return
         self.write(f"  trial {name} archived in {self.target}")
 
 
