@@ -143,22 +143,11 @@ class _Workspace:
         return buf
 
 
-_NARROW = 16
-"""Layers at most this wide (the actor's mean and log-std output) are computed as ``W @ x^T``: on one CPU thread
-MKL's ``[1024, 256] x [256, 8]`` ran at a third of the speed of the transposed ``[8, 256] x [256, 1024]``."""
-
-
 def _mlp_forward(x: torch.Tensor, linears: list[nn.Linear], ws: _Workspace, tag: str) -> list[torch.Tensor]:
     """Inputs of every layer and the output: ``[x, relu(h1), ..., out]``."""
     acts = [x]
     for i, layer in enumerate(linears):
-        if layer.out_features <= _NARROW:  # W @ x^T, returned transposed: a narrow [n, out] product is ~3x slower
-            h = torch.addmm(
-                layer.bias[:, None], layer.weight, acts[-1].t(), out=ws(f"{tag}{i}", (layer.out_features, len(x)), x)
-            ).t()
-        else:
-            out = ws(f"{tag}{i}", (len(x), layer.out_features), x)
-            h = torch.addmm(layer.bias, acts[-1], layer.weight.t(), out=out)
+        h = torch.addmm(layer.bias, acts[-1], layer.weight.t(), out=ws(f"{tag}{i}", (len(x), layer.out_features), x))
         acts.append(h.relu_() if i < len(linears) - 1 else h)
     return acts
 
