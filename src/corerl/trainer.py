@@ -188,9 +188,12 @@ class Trainer:
 
     def recent_indices(self, episodes: int) -> np.ndarray:
         """Buffer indices of the last ``episodes`` finished training episodes, the one ending at this step included
-        (the same episodes :meth:`recent_success` counts; an episode still running is not among them)."""
+        (the same episodes :meth:`recent_success` counts; an episode still running is not among them). Before any
+        episode has finished: the steps of the running one."""
         stored = self.buffer.episode[: self.buffer.size]
         finished = self.episode + (self._ending is not None)  # episode ids below this are complete
+        if finished == 0:
+            return np.arange(len(stored))
         return np.flatnonzero((stored >= finished - episodes) & (stored < finished))
 
     def recent_success(self, episodes: int) -> float:
