@@ -6,8 +6,9 @@ progress and refuses the environment reward columns to every method but the ones
 (``env-dense``, ``env-sparse``), and the segments they sample carry ``progress=None`` and ``env_reward=None``. The
 trainer owns one :class:`GroundTruth` and hands it only to the offline stand-ins it builds (:func:`with_truth`), to
 logs and to its preference store, which records each stored segment's progress and env reward for analyses (the
-summary's ``labels_against_truth``, ``corerl agreement``) and hands neither back to a module. An offline stand-in still uses only what its real counterpart would receive: the scripted teacher (B-Pref's
-simulated labeler) reads ``env_reward``, the simulated VLM and rater read the shown frames and neither.
+summary's ``labels_against_truth``, ``corerl agreement``) and hands neither back to a module. An offline stand-in
+still uses only what its real counterpart would receive: the scripted teacher (B-Pref's simulated labeler) reads
+``env_reward``, the simulated VLM and rater read the shown frames and neither.
 """
 
 from __future__ import annotations
