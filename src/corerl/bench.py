@@ -473,6 +473,8 @@ def _plot_learning(curves: dict, task: str, seed: int, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from corerl.analysis.figures import save_figure
+
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
     for name, curve in curves.items():
         steps = [t / 1000 for t, _, _ in curve]
@@ -484,6 +486,4 @@ def _plot_learning(curves: dict, task: str, seed: int, path):
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

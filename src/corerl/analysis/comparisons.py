@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from corerl.analysis.figures import save_figure
 from corerl.analysis.stats import performance_profile, probability_of_improvement
 
 REFERENCE = "CoRe"
@@ -87,10 +88,7 @@ def profile_plot(groups, path: Path) -> Path | None:
     axis.legend(fontsize=8)
     axis.set_title(f"performance profile: {', '.join(t.split('/')[-1] for t in tasks)}", fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def label_truth_table(groups) -> list[str]:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from corerl.analysis.figures import save_figure
 from corerl.errors import ConfigError
 from corerl.rl.buffer import ReplayBuffer
 
@@ -137,7 +138,5 @@ def plot_heatmaps(maps: list[dict], out: Path) -> list[Path]:
             fig.colorbar(image, ax=axis, label="learned reward (as trained)")
             fig.tight_layout()
             name = f"heatmap_{task.split('/')[-1]}_{m['method'].lower().replace(' ', '-').replace('/', '')}.png"
-            fig.savefig(out / name, dpi=110)
-            plt.close(fig)
-            paths.append(out / name)
+            paths.append(save_figure(fig, out / name))
     return paths

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl.analysis.comparisons import improvement_table, label_truth_table
+from corerl.analysis.figures import save_figure
 from corerl.analysis.stats import iqm, stratified_bootstrap_ci
 from corerl.errors import CheckpointError
 
@@ -414,10 +415,7 @@ def plot(runs: list[dict], path: Path, by: tuple[str, ...] = ()) -> Path:
     if stand_ins:
         fig.suptitle(f"offline stand-ins used for: {', '.join(stand_ins)}; bands: ± std over seeds", fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _components(group: Group) -> list[str]:

@@ -8,6 +8,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.stats import spearmanr
 
+from corerl.analysis.figures import save_figure
 from corerl.rl.buffer import ReplayBuffer
 
 
@@ -125,10 +126,5 @@ def plot_reward_quality(rows: list[dict], path) -> object:
         axis.grid(alpha=0.3)
         axis.legend(fontsize=7)
     fig.tight_layout()
-    from pathlib import Path
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
