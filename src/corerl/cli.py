@@ -7,24 +7,21 @@ and its shown default is the value a run with the chosen ``--preset`` records in
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import os
 import sys
-import tempfile
 import textwrap
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 
+from corerl import cli_evidence as evidence
+from corerl.cli_checks import check_endpoints, check_out, number_list
 from corerl.cli_flags import dotted, flag_overrides, paths
 from corerl.cli_parser import build_parser
 from corerl.cli_train import DEFAULT_PRESET, requested_method, requested_preset, requested_values
 from corerl.config import (
-    METHOD_SECTIONS,
     FormalConfig,
-    HumanConfig,
     ResidualConfig,
     TeacherConfig,
     TrainConfig,
@@ -68,32 +65,17 @@ def _cmd_frm(args: argparse.Namespace) -> None:
     print("chosen program:\n" + tail["best_source"])
 
 
-def _number_list(text: str, option: str, kind: type = float, low: float = 0.0, open_low: bool = False) -> list:
-    """``text`` as comma-separated numbers of ``kind``, each >= ``low`` (> with ``open_low``); ConfigError else."""
-    import math
-
-    bound = ("integers " if kind is int else "numbers ") + (f"> {low:g}" if open_low else f">= {low:g}")
-    try:
-        values = [kind(part) for part in text.split(",")]
-    except ValueError:
-        raise ConfigError(f"{option} must be comma-separated {bound}, got {text!r}") from None
-    for value in values:
-        if not math.isfinite(value) or value < low or (open_low and value == low):
-            raise ConfigError(f"{option} must be comma-separated {bound}, got {text!r}")
-    return values
-
-
 def _cmd_rrm(args: argparse.Namespace) -> None:
     from corerl.analysis.standalone import rrm_grid_table, run_rrm, run_rrm_grid
 
     teacher = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
     residual = apply_overrides(ResidualConfig(), dotted(args, "rrm."), "rrm.")
-    alphas = _number_list(args.kl_weights, "--kl-weights")
+    alphas = number_list(args.kl_weights, "--kl-weights")
     if args.temperatures is not None and getattr(args, "rrm.importance_temperature") is not None:
         raise ConfigError("give --temperatures or --rrm.importance-temperature, not both")
     taus = [residual.importance_temperature]
     if args.temperatures is not None:
-        taus = _number_list(args.temperatures, "--temperatures", open_low=True)
+        taus = number_list(args.temperatures, "--temperatures", open_low=True)
     if args.model_seed is not None and args.seeds is not None:
         raise ConfigError("give --model-seed with --seed, not with --seeds")
     study = {  # what both the single measurement and the table take
@@ -105,7 +87,7 @@ def _cmd_rrm(args: argparse.Namespace) -> None:
         "model_seed": args.model_seed,
     }
     if args.temperatures is not None or args.seeds is not None:
-        seeds = [args.seed] if args.seeds is None else _number_list(args.seeds, "--seeds", int)
+        seeds = [args.seed] if args.seeds is None else number_list(args.seeds, "--seeds", int)
         grid = run_rrm_grid(args.task, args.pairs, alphas, taus, seeds, **study)
 
         def span(values: list[int]) -> str:
@@ -148,156 +130,6 @@ def _residual_settings(residual: ResidualConfig, frame_size: int) -> str:
     return f"reward learner: {frame_size} px frames, " + (
         ", ".join(changed) if changed else "the default settings (the paper's)"
     )
-
-
-def _cmd_bench(args: argparse.Namespace) -> None:
-    from corerl import bench
-    from corerl.machine import machine_info
-
-    task = {"task": args.task} if args.task else {}
-    steps = {"steps": args.steps} if args.steps else {}
-    if args.what == "sac":
-        from corerl.bench_sac import bench_sac, format_sac, json_rows
-
-        threads = (args.threads,) if args.threads else (1, 2)
-        learners = {"learners": args.learners} if args.learners else {}
-        result = bench_sac(**task, **steps, threads=threads, repeats=args.repeats, **learners)
-        result["machine"] = machine_info()
-        print(json_rows(result) if args.json else format_sac(result))
-        return
-    if args.what == "profile":
-        from corerl.bench_profile import bench_profile, format_profile
-
-        result = bench_profile(**task, **steps, threads=args.threads or 1)
-        print(json.dumps(result, indent=2) if args.json else format_profile(result))
-        return
-    result = {
-        "overhead": lambda: bench.bench_overhead(threads=args.threads or 2, **task, **steps),
-        "relabel": lambda: bench.bench_relabel(args.steps or 500_000),
-        "render": lambda: bench.bench_render(**({"task_name": args.task} if args.task else {})),
-        "reward-model": lambda: bench.bench_reward_model(threads=args.threads or 2),
-        "memory": lambda: bench.bench_memory(args.steps or 500_000),
-        "frames": lambda: bench.bench_frames(**task, **steps, threads=args.threads or 2),
-        "layout": lambda: bench.bench_layout(**task, **steps),
-        "learning": lambda: bench.bench_learning(
-            **task, **steps, seed=args.seed, eval_every=args.eval_every, out=args.out
-        ),
-    }[args.what]()
-    result["machine"] = machine_info()
-    print(json.dumps(result, indent=2))
-
-
-def _cmd_agreement(args: argparse.Namespace) -> None:
-    from corerl.analysis.agreement import agreement, format_agreement
-
-    result = agreement(args.run_dir, args.against, source=args.source, task=args.task)
-    print(json.dumps(result, indent=2) if args.json else format_agreement(result))
-
-
-def _cmd_report(args: argparse.Namespace) -> None:
-    from corerl.analysis.comparisons import profile_plot
-    from corerl.analysis.report import check_by, group_runs, load_runs, plot, table, unfinished, write_csv
-
-    runs = load_runs(args.run_dirs)
-    by = check_by(runs, args.by or "")
-    text = table(runs, by)
-    missing = unfinished(args.run_dirs)
-    if missing:
-        text += f"\n\nNot in the tables ({len(missing)} trials not done): {', '.join(missing)}"
-    out = args.out or Path(args.run_dirs[0])
-    out.mkdir(parents=True, exist_ok=True)
-    sources = " ".join(str(d) for d in args.run_dirs)
-    (out / "report.md").write_text(f"# corerl report {sources}\n\n{text}\n")
-    print(text)
-    print(f"\nmarkdown: {out / 'report.md'}")
-    print(f"csv:      {write_csv(runs, out / 'report.csv', by)}")
-    print(f"curves:   {plot(runs, args.plot or out / 'report.png', by)}")
-    profile = profile_plot(group_runs(runs, by)[0], out / "report-profile.png")
-    if profile is not None:
-        print(f"profile:  {profile}")
-
-
-def _cmd_archive(args: argparse.Namespace) -> None:
-    from corerl.archive import archive
-
-    _check_out(args.out)
-    done = archive(args.sources, args.out, labels=args.labels, videos=not args.no_videos)
-    failed = f" and {len(done.failed)} failed" if done.failed else ""
-    print(f"archived {len(done.runs)} finished runs{failed} ({done.bytes / 1e6:.1f} MB) into {args.out}")
-    if done.unfinished:
-        print(f"left out {len(done.unfinished)} unfinished: {', '.join(done.unfinished)}")
-
-
-def _cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
-    from corerl.sweep import Grid, Resources, parse_set, plan_sweep, run_sweep
-
-    if args.archive_videos and args.archive is None:
-        raise ConfigError("--archive-videos needs --archive DIR")
-    overrides = parse_set(args.settings)
-    if args.steps is not None:
-        if "steps" in overrides:
-            raise ConfigError("give --steps or --set steps=..., not both")
-        overrides["steps"] = (args.steps,)
-    grid = Grid(
-        tasks=tuple(_names(args.tasks, "--tasks")),
-        methods=tuple(_names(args.methods, "--methods")),
-        seeds=tuple(_number_list(args.seeds, "--seeds", int)),
-        preset=args.preset,
-        overrides=overrides,
-    )
-    resources = Resources(args.engine, args.address, args.cpus_per_trial, args.gpus_per_trial, args.max_concurrent)
-    checked = set()
-    for trial in plan_sweep(grid, args.out, resources, args.torch_threads):
-        key = json.dumps([dataclasses.asdict(trial.config.teacher), dataclasses.asdict(trial.config.frm)])
-        if key not in checked:  # each real endpoint once, before any trial starts
-            checked.add(key)
-            _check_endpoints(trial.config)
-    counts = run_sweep(
-        grid,
-        args.out,
-        resources,
-        command=command_line(argv),
-        torch_threads=args.torch_threads,
-        retry_failed=args.retry_failed,
-        status_every=args.status_every,
-        archive_to=args.archive,
-        archive_videos=args.archive_videos,
-    )
-    print(json.dumps(counts))
-    return 0 if counts["done"] == counts["trials"] else 1  # failed, or run by another process
-
-
-def _names(text: str, option: str) -> list[str]:
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    if not names:
-        raise ConfigError(f"{option} needs at least one name")
-    if len(set(names)) != len(names):
-        raise ConfigError(f"{option} repeats a name: {text}")
-    return names
-
-
-def _cmd_teacher_stats(args: argparse.Namespace) -> None:
-    from corerl.analysis.labels import label_stats
-    from corerl.analysis.standalone import label_rollout_pairs
-    from corerl.tasks import task_spec
-
-    spec = task_spec(args.task)
-    config = apply_overrides(TeacherConfig(), dotted(args, "teacher."), "teacher.")
-    human = apply_overrides(HumanConfig(), dotted(args, "human."), "human.")
-    out = args.out
-    if out is None and config.teacher == "human":
-        out = Path("runs") / f"teacher-stats_{args.task.replace('/', '-')}_human_s{args.seed}"
-    _, teacher, pairs, labels = label_rollout_pairs(
-        args.task, config, args.pairs, args.episodes, args.segment, args.seed, out=out, batch=args.batch, human=human
-    )
-    stats = label_stats(pairs, labels)
-    offline = " (offline stand-in)" if teacher.offline else ""
-    print(f"{spec.name}  teacher {teacher.name}{offline}  pairs {stats['pairs']}  failed {stats['failed']}")
-    print(
-        f"correct {stats['correct_pct']:.1f} %  incorrect {stats['incorrect_pct']:.1f} %  "
-        f"no preference {stats['no_preference_pct']:.1f} %  score Spearman rho {stats['score_spearman']:.3f}"
-    )
-    print("paper (Fig. 5, video level, real VLM): correct 51.5 %  incorrect 15.0 %  no preference 33.5 %  rho 0.48")
 
 
 _LIST_WIDTH = 100  # `corerl tasks` and `corerl methods` fit 100 columns
@@ -409,36 +241,6 @@ def _check_choices(args: argparse.Namespace) -> None:
         )
 
 
-def _check_out(out: Path) -> None:
-    """One line before any work unless ``out`` is or can become a folder we can write."""
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out} is a file, not a folder")
-    existing = out
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir():
-        raise ConfigError(f"--out {out}: {existing} is a file, not a folder")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".corerl-write-probe-", dir=existing)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        raise ConfigError(f"--out {out} is not writable ({err.strerror or err} in {existing})") from None
-
-
-def _check_endpoints(config: TrainConfig) -> None:
-    """One cheap request to each real LLM/VLM endpoint the run will query (not in replay mode), before any work."""
-    from corerl.feedback.client import check_reachable
-
-    used = METHOD_SECTIONS.get(config.method)
-    for section, provider, real in (
-        ("teacher", config.teacher.provider, config.teacher.teacher == "vlm"),
-        ("frm", config.frm.provider, config.frm.proposer == "llm"),
-    ):
-        if real and (used is None or section in used) and provider.cache != "replay":
-            check_reachable(provider, f"{section}.provider")
-
-
 def _given_flags(argv: list[str]) -> list[str]:
     """The options in ``argv`` besides ``--resume`` (as typed, without values)."""
     flags = [arg.partition("=")[0] for arg in argv if arg.startswith("--") and arg != "--"]
@@ -458,7 +260,7 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
         config = check_run(load_run_config(args.resume))
         if not (args.resume / CHECKPOINT).exists():
             raise CheckpointError(f"no checkpoint to resume at {args.resume / CHECKPOINT}")
-        _check_endpoints(config)
+        check_endpoints(config)
         trainer = Trainer(config, args.resume, resume=True, command=command_line(argv))
         print(f"resuming {args.resume} at step {trainer.step}", file=sys.stderr)
     else:
@@ -467,8 +269,8 @@ def _cmd_train(args: argparse.Namespace, argv: list[str]) -> None:
         out = args.out or Path("runs") / (
             f"{config.task.replace('/', '-')}_{config.method}_s{config.seed}_{datetime.now():%Y%m%d-%H%M%S}"
         )
-        _check_out(out)
-        _check_endpoints(config)
+        check_out(out)
+        check_endpoints(config)
         from corerl.trainer import CHECKPOINT, Trainer
 
         if (out / CHECKPOINT).exists():
@@ -503,7 +305,7 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     policy = load_policy(args.run_dir)
     config = policy.config
     out = args.out or args.run_dir / "eval" / datetime.now().strftime("%Y%m%d-%H%M%S")
-    _check_out(out)
+    check_out(out)
     if (out / "eval.json").exists():
         raise ConfigError(f"--out {out} already holds an evaluation; give another --out")
     seed = config["seed"] + EVAL_SEED_OFFSET if args.seed is None else args.seed
@@ -525,46 +327,11 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=2))
 
 
-def _cmd_reward_quality(args: argparse.Namespace) -> None:
-    from corerl.analysis.learned import run_folders
-    from corerl.analysis.reward_quality import plot_reward_quality, reward_quality
-
-    rows = reward_quality(run_folders(args.run_dirs), episodes=args.episodes)
-    print(
-        f"Spearman rho of each learned reward with true progress along {rows[0]['trajectories']} held-out successful "
-        "expert trajectories per task (paper Fig. 6), mean ± std over the runs' seeds"
-    )
-    print("\n| task | method | component | rho | n | seeds |\n|---|---|---|---|---|---|")
-    for r in rows:
-        seeds = ",".join(map(str, r["seeds"]))
-        print(
-            f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | "
-            f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} | {seeds} |"
-        )
-    print("\npaper (Fig. 6, real VLM, sweep-into): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
-    out = args.out or Path(args.run_dirs[0])
-    print(f"plot: {plot_reward_quality(rows, out / 'reward_quality.png')}")
-
-
-def _cmd_heatmap(args: argparse.Namespace) -> None:
-    from corerl.analysis.heatmap import heatmaps, plot_heatmaps
-    from corerl.analysis.learned import run_folders
-
-    maps = heatmaps(run_folders(args.run_dirs), args.task, args.resolution)
-    out = args.out or Path(args.run_dirs[0])
-    for m, path in zip(maps, plot_heatmaps(maps, out), strict=True):
-        finite = m["mean"][np.isfinite(m["mean"])]
-        print(
-            f"{m['task']} {m['method']} (n={m['n']}, seeds {','.join(map(str, m['seeds']))}): reward "
-            f"{finite.min():.4g} to {finite.max():.4g} over {finite.size} placements -> {path}"
-        )
-
-
 def _cmd_export(args: argparse.Namespace) -> None:
     from corerl.policy import export_policy
 
     out = args.out or args.run_dir / "export"
-    _check_out(out)
+    check_out(out)
     model, meta = export_policy(args.run_dir, out, args.format)
     print(f"{args.format} policy: {model}\nits layout:   {meta}")
 
@@ -579,22 +346,22 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         if args.command == "sweep":
-            return _cmd_sweep(args, argv)
+            return evidence.cmd_sweep(args, argv)
         {
             "tasks": lambda: _cmd_tasks(args.all),
             "methods": lambda: _cmd_methods(),
             "train": lambda: _cmd_train(args, argv),
             "eval": lambda: _cmd_eval(args),
             "export": lambda: _cmd_export(args),
-            "heatmap": lambda: _cmd_heatmap(args),
-            "reward-quality": lambda: _cmd_reward_quality(args),
-            "teacher-stats": lambda: _cmd_teacher_stats(args),
+            "heatmap": lambda: evidence.cmd_heatmap(args),
+            "reward-quality": lambda: evidence.cmd_reward_quality(args),
+            "teacher-stats": lambda: evidence.cmd_teacher_stats(args),
             "frm": lambda: _cmd_frm(args),
             "rrm": lambda: _cmd_rrm(args),
-            "report": lambda: _cmd_report(args),
-            "archive": lambda: _cmd_archive(args),
-            "agreement": lambda: _cmd_agreement(args),
-            "bench": lambda: _cmd_bench(args),
+            "report": lambda: evidence.cmd_report(args),
+            "archive": lambda: evidence.cmd_archive(args),
+            "agreement": lambda: evidence.cmd_agreement(args),
+            "bench": lambda: evidence.cmd_bench(args),
         }[args.command]()
     except RunPaused as err:
         sys.stderr.write(f"corerl: paused: {err}\n")
