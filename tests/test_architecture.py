@@ -24,8 +24,8 @@ def _smoke(**kw):
 
 
 def test_the_training_loop_names_no_module():
-    text = (SRC / "trainer.py").read_text()
-    assert not re.search(r'"formal"|"residual"|"feedback"', text)
+    for loop in ("trainer.py", "run_setup.py"):
+        assert not re.search(r'"formal"|"residual"|"feedback"', (SRC / loop).read_text()), loop
     for folder in ("modules", "methods"):  # modules and methods never see a trainer
         for path in (SRC / folder).glob("*.py"):
             names = {n.id for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Name)}

@@ -35,12 +35,13 @@ from corerl.preferences import PreferenceStore
 from corerl.provenance import provenance
 from corerl.rl.buffer import ReplayBuffer
 from corerl.rl.sac import SAC
+from corerl.run_setup import RunSetup
 from corerl.runlog import COLUMNS, ProgressBar, RunLog
 from corerl.summary import build_summary
 from corerl.tasks import make_task, task_spec
 from corerl.tasks.base import StepResult
 from corerl.timing import WallSplit
-from corerl.truth import CandidateTruth, GroundTruth, with_truth
+from corerl.truth import CandidateTruth, GroundTruth
 
 CHECKPOINT = "checkpoints/latest.pt"
 EVAL_SEED_OFFSET = 1_000_003  # evaluation envs are seeded seed + this (SB3 reference learner too)
@@ -142,7 +143,7 @@ class Trainer:
 
     def _build_modules(self) -> dict[str, RewardModule]:
         modules: dict[str, RewardModule] = {}
-        for module in self.method.build(_Setup(self)):
+        for module in self.method.build(RunSetup(self)):
             if module.name in modules:
                 raise ConfigError(f"method {self.method.name} has two reward modules named {module.name!r}")
             unknown = set(module.sources()) - set(self.buffer.reward_names)
@@ -576,45 +577,6 @@ class _Window:
 
     def means(self) -> dict[str, float]:
         return {k: round(float(v) / self.updates, 6) for k, v in self.sums.items()} if self.updates else {}
-
-
-class _Setup:
-    """What a method's ``build`` gets (:class:`~corerl.methods.base.MethodSetup`): contexts and labelers."""
-
-    def __init__(self, trainer: Trainer) -> None:
-        self.config = trainer.config
-        self._trainer = trainer
-
-    def context(self, name: str, config) -> RunContext:
-        return self._trainer.context(name, config)
-
-    def teacher(self, kind: str):
-        from corerl.feedback import baseline_teachers as bt
-        from corerl.feedback.teachers import make_teacher
-
-        cfg, trainer = self.config, self._trainer
-        seed, run_dir = cfg.seed + 17, trainer.run_dir
-        if kind == "similarity":
-            task = trainer.renderer() if cfg.similarity.scorer == "checkpoint" else None
-            labeler = bt.similarity_teacher(cfg.similarity, seed, task, task_name=cfg.task)
-        else:
-            task = trainer.renderer() if cfg.teacher.teacher in ("vlm", "human") else None
-            human = cfg.human
-            if kind == "video":
-                labeler = make_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task, human=human)
-            elif kind == "image":
-                labeler = bt.image_teacher(cfg.teacher, seed, task, run_dir, task_name=cfg.task, human=human)
-            elif kind == "rating":
-                labeler = bt.rating_teacher(cfg.teacher, cfg.rating, seed, task, run_dir, cfg.task, human)
-            else:
-                raise ConfigError(f"unknown labeler kind {kind!r}; valid: video, image, rating, similarity")
-        trainer.labelers.append(labeler)
-        return with_truth(labeler, trainer.truth)
-
-    def critic(self):
-        from corerl.rewards.text_feedback import OfflineCritic
-
-        return OfflineCritic(self._trainer.truth)
 
 
 def load_run_config(run_dir: Path) -> TrainConfig:
