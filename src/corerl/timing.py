@@ -11,8 +11,9 @@ class WallSplit:
 
     Parts: ``env`` (physics steps), ``render`` (frames and simulator states stored per step), ``reward`` (module
     rewards of new transitions), ``update`` (SAC), ``<module> events`` (query sessions, reward learning and
-    refinements), ``relabel``, ``evaluation`` and ``initial search`` (the task-completion search before training,
-    F_c's candidate trainings included). Kept in checkpoints, so a resumed run's split covers the whole run.
+    refinements), ``relabel``, ``evaluation``, ``checkpoint`` (writing the run's state) and ``initial search`` (the
+    task-completion search before training, F_c's candidate trainings included). Kept in checkpoints, so a resumed
+    run's split covers the whole run.
     """
 
     def __init__(self) -> None:

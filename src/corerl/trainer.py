@@ -501,6 +501,10 @@ class Trainer:
     # -- checkpoints -------------------------------------------------------------------------------------------
     def save_checkpoint(self) -> None:
         """Atomically write everything needed to continue this run exactly (called at episode ends)."""
+        with self.timing("checkpoint"):
+            self._save_checkpoint()
+
+    def _save_checkpoint(self) -> None:
         checkpoint.save(
             self.run_dir / CHECKPOINT,
             {

@@ -1,0 +1,112 @@
+"""What a run spent, beside what it learned: the F_c search's candidates and where each row's hours went."""
+
+from __future__ import annotations
+
+import numpy as np
+
+BASELINE = "Env Dense"
+"""The row (paper name) whose hours the others are divided by: SAC on the environment's reward alone."""
+PARTS = (
+    "update",
+    "initial search",
+    "residual events",
+    "relabel",
+    "render",
+    "env",
+    "evaluation",
+    "reward",
+    "formal events",
+    "fusion events",
+    "checkpoint",
+    "other",
+)
+"""The wall-split parts (``summary.json["wall_split_s"]``) in the order the table shows them; others follow."""
+
+
+def fc_table(groups) -> list[str]:
+    """Markdown lines: per run with an F_c search, each initial candidate's score in the order proposed (a rejected
+    program has none), the chosen one (the highest, ties to the first proposed), the search's env steps, and whether
+    a later preference search replaced it; no lines when no run searched."""
+    lines = []
+    for g in groups:
+        for run in sorted(g.runs, key=lambda r: r["summary"].get("seed", 0)):
+            s = run["summary"]
+            scores = s.get("fc_scores")
+            if not scores:
+                continue
+            ids, values = list(scores), [float(v) for v in scores.values()]
+            chosen = int(np.argmax(values))  # the first of the highest
+            shown = " / ".join(f"**{100 * v:.0f}**" if i == chosen else f"{100 * v:.0f}" for i, v in enumerate(values))
+            replaced = "-" if s.get("formal_best") is None else ("yes" if s["formal_best"] != ids[chosen] else "no")
+            fp = s.get("formal_best_fp")
+            lines.append(
+                f"| {g.row} | {g.task.split('/')[-1]} | {s.get('seed', '-')} | {shown} | "
+                f"{int(s.get('fc_env_steps') or 0):,} | {replaced} | {'-' if fp is None else f'{fp:.3f}'} |"
+            )
+    if not lines:
+        return []
+    score = {"train": "mean training-episode success", "eval": "final evaluation success"}
+    kinds = {g.runs[0]["summary"].get("fc_score") for g in groups if g.runs[0]["summary"].get("fc_scores")}
+    named = " or ".join(score.get(k, str(k)) for k in sorted(kinds, key=str))
+    return [
+        "",
+        f"**F_c: the initial candidates** (score: {named}, %, in the order proposed, the chosen one in bold: the "
+        "highest, ties to the first; whether a preference search replaced it by the run's end, and the final "
+        "program's F_p)",
+        "",
+        "| method | task | seed | candidates' scores % | F_c env steps | replaced later | final F_p |",
+        "|---|---|---|---|---|---|---|",
+        *lines,
+    ]
+
+
+def wall_split_table(groups) -> list[str]:
+    """Markdown lines: per row, the mean seconds a run spent in each part of the loop (``wall_split_s``), its mean
+    hours and, over the tasks both ran, its hours over :data:`BASELINE`'s (the sum of the per-task means of each;
+    none where a setting splits the baseline into several rows); no lines when no run has a split."""
+    rows: dict[str, list] = {}
+    for g in groups:
+        split = [r for r in g.runs if r["summary"].get("wall_split_s")]
+        if split:
+            rows.setdefault(g.row, []).append((g.task, split))
+    if not rows:
+        return []
+    parts = [
+        p for p in PARTS if any(p in r["summary"]["wall_split_s"] for c in rows.values() for _, rs in c for r in rs)
+    ]
+    parts += sorted(
+        {p for c in rows.values() for _, rs in c for r in rs for p in r["summary"]["wall_split_s"]} - set(parts)
+    )
+    hours = {
+        (row, task): float(np.mean([r["summary"]["wall_hours"] for r in rs]))
+        for row, c in rows.items()
+        for task, rs in c
+    }
+    baselines: dict[str, list[float]] = {}  # a task's baseline rows (several when a setting splits the baseline)
+    for g in groups:
+        if g.method == BASELINE and (g.row, g.task) in hours:
+            baselines.setdefault(g.task, []).append(hours[(g.row, g.task)])
+    base = {task: h[0] for task, h in baselines.items() if len(h) == 1}
+    out = [
+        "",
+        f"**Where the hours went** (`wall_split_s`: mean seconds per run, over all of a row's runs; × {BASELINE}: "
+        "the row's hours over its hours on the same tasks; the runs of a sweep share the machine, so read shares "
+        "and ratios rather than absolute times)",
+        "",
+        "| method | n | " + " | ".join(parts) + f" | hours | × {BASELINE} |",
+        "|---|---|" + "---|" * (len(parts) + 2),
+    ]
+    for row, cells in rows.items():
+        runs = [r for _, rs in cells for r in rs]
+        mean = {p: float(np.mean([r["summary"]["wall_split_s"].get(p, 0.0) for r in runs])) for p in parts}
+        shared = [task for task, _ in cells if task in base]
+        ratio = (
+            f"{sum(hours[(row, t)] for t in shared) / sum(base[t] for t in shared):.2f}"
+            if shared and not row.startswith(BASELINE)
+            else "-"
+        )
+        total = float(np.mean([r["summary"]["wall_hours"] for r in runs]))
+        out.append(
+            f"| {row} | {len(runs)} | " + " | ".join(f"{mean[p]:,.0f}" for p in parts) + f" | {total:.2f} | {ratio} |"
+        )
+    return out
