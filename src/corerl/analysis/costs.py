@@ -71,12 +71,8 @@ def wall_split_table(groups) -> list[str]:
             rows.setdefault(g.row, []).append((g.task, split))
     if not rows:
         return []
-    parts = [
-        p for p in PARTS if any(p in r["summary"]["wall_split_s"] for c in rows.values() for _, rs in c for r in rs)
-    ]
-    parts += sorted(
-        {p for c in rows.values() for _, rs in c for r in rs for p in r["summary"]["wall_split_s"]} - set(parts)
-    )
+    seen = {part for cells in rows.values() for _, runs in cells for r in runs for part in r["summary"]["wall_split_s"]}
+    parts = [p for p in PARTS if p in seen] + sorted(seen - set(PARTS))
     hours = {
         (row, task): float(np.mean([r["summary"]["wall_hours"] for r in rs]))
         for row, c in rows.items()
