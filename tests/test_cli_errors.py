@@ -237,14 +237,14 @@ def test_a_silent_endpoint_times_out_quickly():
 
 
 def test_replay_mode_needs_no_endpoint(monkeypatch, tmp_path):
-    from corerl import cli
+    from corerl.cli_checks import check_endpoints
 
     provider = {"provider": "vllm", "base_url": f"http://127.0.0.1:{_unused_port()}/v1", "cache": "replay"}
     config = apply_overrides(preset("smoke"), {"method": "core", "teacher": {"teacher": "vlm", "provider": provider}})
-    cli._check_endpoints(config)  # nothing is sent in replay mode, so nothing is checked
+    check_endpoints(config)  # nothing is sent in replay mode, so nothing is checked
     with pytest.raises(ProviderError):
-        cli._check_endpoints(apply_overrides(config, {"teacher": {"provider": {"cache": "use"}}}))
-    cli._check_endpoints(apply_overrides(config, {"method": "env-dense", "teacher": {"provider": {"cache": "use"}}}))
+        check_endpoints(apply_overrides(config, {"teacher": {"provider": {"cache": "use"}}}))
+    check_endpoints(apply_overrides(config, {"method": "env-dense", "teacher": {"provider": {"cache": "use"}}}))
 
 
 # -- from_dict / apply_overrides -----------------------------------------------------------------------------------
