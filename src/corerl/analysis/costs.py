@@ -24,9 +24,9 @@ PARTS = (
 
 
 def fc_table(groups) -> list[str]:
-    """Markdown lines: per run with an F_c search, each initial candidate's score in the order proposed (a rejected
-    program has none), the chosen one (the highest, ties to the first proposed), the search's env steps, and whether
-    a later preference search replaced it; no lines when no run searched."""
+    """Markdown lines: per run with an F_c search, each candidate's task-completion score in the order proposed (a
+    rejected program has none), the chosen one (the highest, ties to the first proposed), the search's env steps, and
+    whether a later preference search replaced it; no lines when no run searched."""
     lines = []
     for g in groups:
         for run in sorted(g.runs, key=lambda r: r["summary"].get("seed", 0)):
@@ -50,7 +50,8 @@ def fc_table(groups) -> list[str]:
     named = " or ".join(score.get(k, str(k)) for k in sorted(kinds, key=str))
     return [
         "",
-        f"**F_c: the initial candidates** (score: {named}, %, in the order proposed, the chosen one in bold: the "
+        f"**F_c: the candidates scored by task completion** (CoRe: the initial search; Eureka, Text2Reward: every "
+        f"search) (score: {named}, %, in the order proposed, the chosen one in bold: the "
         "highest, ties to the first; whether a preference search replaced it by the run's end, and the final "
         "program's F_p)",
         "",
