@@ -5,6 +5,7 @@ import re
 
 import numpy as np
 import pytest
+import torch
 
 from corerl.analysis.learned import load_learned_reward
 from corerl.cli import main
@@ -160,3 +161,19 @@ def test_heatmap_writes_a_png_per_method_for_sweep_into(tmp_path, capsys):
 
     (entry,) = heatmaps([tmp_path / "rrm"], resolution=5)
     assert entry["mean"].shape == (5, 5) and np.nanstd(entry["mean"]) > 0  # it varies with the cube's position
+
+
+def test_a_reward_constant_along_every_trajectory_has_no_rho_and_is_not_counted_in_n():
+    from corerl.analysis.reward_quality import reward_progress_spearman, seed_spread
+    from corerl.rl.buffer import ReplayBuffer
+
+    buffer = ReplayBuffer(6, 1, 1, ("env_dense",), torch.device("cpu"), torch.Generator())
+    for step, progress in enumerate([0.0, 0.5, 1.0, 0.0, 0.2, 1.0]):
+        buffer.add(np.zeros(1), np.zeros(1), np.zeros(1), False, {"env_dense": 0.0}, step // 3, None, None, progress)
+    assert np.isnan(reward_progress_spearman(lambda idx: np.ones(len(idx)), buffer))
+    assert reward_progress_spearman(lambda idx: buffer.progress[idx], buffer) == pytest.approx(1.0)
+    assert reward_progress_spearman(lambda idx: -buffer.progress[idx], buffer) == pytest.approx(-1.0)
+    spread = seed_spread([0.2, float("nan"), 0.6])
+    assert spread["n"] == 2 and spread["undefined"] == 1
+    assert spread["rho_mean"] == pytest.approx(0.4) and spread["rho_std"] == pytest.approx(0.2)
+    assert np.isnan(seed_spread([float("nan")])["rho_mean"]) and seed_spread([float("nan")])["n"] == 0

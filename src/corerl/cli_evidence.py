@@ -165,14 +165,17 @@ def cmd_reward_quality(args: argparse.Namespace) -> None:
     rows = reward_quality(run_folders(args.run_dirs), episodes=args.episodes)
     print(
         f"Spearman rho of each learned reward with true progress along {rows[0]['trajectories']} held-out successful "
-        "expert trajectories per task (paper Fig. 6), mean ± std over the runs' seeds"
+        "expert trajectories per task (paper Fig. 6), mean ± std over the runs' seeds, then each seed's (-: the "
+        "reward was constant along every trajectory, no rank order)"
     )
-    print("\n| task | method | component | rho | n | seeds |\n|---|---|---|---|---|---|")
+    print("\n| task | method | component | rho | n | per seed |\n|---|---|---|---|---|---|")
     for r in rows:
-        seeds = ",".join(map(str, r["seeds"]))
+        each = ", ".join(
+            f"s{s} {'-' if np.isnan(v) else f'{v:.2f}'}" for s, v in zip(r["seeds"], r["rhos"], strict=True)
+        )
         print(
             f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | "
-            f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} | {seeds} |"
+            f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} | {each} |"
         )
     print("\npaper (Fig. 6, real VLM, sweep-into): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
     out = args.out or Path(args.run_dirs[0])

@@ -37,6 +37,15 @@ def reward_progress_spearman(reward: Callable[[np.ndarray], np.ndarray], buffer:
     return float(np.mean(rhos)) if rhos else float("nan")
 
 
+def seed_spread(rhos: list[float]) -> dict:
+    """``rho_mean`` and ``rho_std`` (``np.std``) over the runs whose rho is defined, ``n`` of them, and ``undefined``:
+    the runs whose reward was constant along every trajectory (NaN: no rank order to compare)."""
+    values = np.asarray(rhos, dtype=np.float64)
+    finite = values[np.isfinite(values)]
+    mean, std = (float(finite.mean()), float(finite.std())) if len(finite) else (float("nan"), float("nan"))
+    return {"rho_mean": mean, "rho_std": std, "n": len(finite), "undefined": len(values) - len(finite)}
+
+
 HELD_OUT_SEED = 10_000_019
 """Seed of the expert trajectories that ``corerl reward-quality`` measures on (no run trains or evaluates on it)."""
 
@@ -58,8 +67,9 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
 
     Runs with the visual disturbance are evaluated on disturbed frames and form rows of their own (``CoRe
     (disturbance)``). Returns one row per (task, method, component, start state) with ``rho_mean``, ``rho_std``
-    (over the runs' seeds), ``n``, ``rhos``, ``seeds`` and ``curve`` (normalised reward per progress bin, mean over
-    trajectories, per run).
+    (over the runs' seeds whose rho is defined), ``n`` (those runs), ``undefined`` (runs whose reward was constant
+    along every trajectory), ``rhos`` (per run, NaN where undefined), ``seeds`` and ``curve`` (normalised reward per
+    progress bin, mean over trajectories, per run).
     """
     from corerl.analysis.learned import load_learned_reward
     from corerl.rollouts import collect
@@ -95,8 +105,7 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
             row.setdefault("curves", []).append(np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan))
     out = []
     for row in rows.values():
-        rhos = np.array(row["rhos"], dtype=np.float64)
-        out.append(row | {"rho_mean": float(np.nanmean(rhos)), "rho_std": float(np.nanstd(rhos)), "n": len(rhos)})
+        out.append(row | seed_spread(row["rhos"]))
     return out
 
 
