@@ -41,7 +41,9 @@ def retain_freed_memory() -> bool:
     glibc serves each allocation above 32 MB with a fresh ``mmap`` and unmaps it when freed, so every such tensor
     page-faults all its pages again: converting a residual-reward batch of frames to float (3 members x 1,280 frames
     of 48 px, 106 MB) took 10x its copy time. Raising the mmap and trim thresholds to 1 GB and 2 GB serves them
-    from the heap, which keeps its pages. The resident size stays at the run's peak. Returns whether it was applied
+    from the heap, which keeps its pages (torch's 64-byte-aligned requests do not fit exactly in the block the last
+    one freed, so the first few of a size still take fresh pages, until two freed neighbours merge: measured after 2
+    to 11 allocations of 40 MB). The resident size stays at the run's peak. Returns whether it was applied
     (False off glibc); applying it twice is a no-op.
     """
     import ctypes
