@@ -502,33 +502,30 @@ class Trainer:
     def save_checkpoint(self) -> None:
         """Atomically write everything needed to continue this run exactly (called at episode ends)."""
         with self.timing("checkpoint"):
-            self._save_checkpoint()
-
-    def _save_checkpoint(self) -> None:
-        checkpoint.save(
-            self.run_dir / CHECKPOINT,
-            {
-                "step": self.step,
-                "episode": self.episode,
-                "wall_s": self.wall_s,
-                "timing": self.timing.state_dict(),
-                "initialized": self.initialized,
-                "eval_history": [list(e) for e in self.eval_history],
-                "eval_progress": self.eval_progress,
-                "success_history": self.success_history,
-                "critic_reset_steps": self.critic_reset_steps,
-                "reward_weights": self.reward_weight_map(),
-                "rng": self.rng.bit_generator.state,
-                "generator": self.generator.get_state(),
-                "config": asdict(self.config),
-                "sac": self.sac.state_dict(),
-                "buffer": self.buffer.state_dict(),
-                "task": self.task.state_dict(),
-                "eval_task": self.eval_task.state_dict(),
-                "modules": {name: module.state_dict() for name, module in self.modules.items()},
-                "provenance": self.provenance,
-            },
-        )
+            checkpoint.save(
+                self.run_dir / CHECKPOINT,
+                {
+                    "step": self.step,
+                    "episode": self.episode,
+                    "wall_s": self.wall_s,
+                    "timing": self.timing.state_dict(),
+                    "initialized": self.initialized,
+                    "eval_history": [list(e) for e in self.eval_history],
+                    "eval_progress": self.eval_progress,
+                    "success_history": self.success_history,
+                    "critic_reset_steps": self.critic_reset_steps,
+                    "reward_weights": self.reward_weight_map(),
+                    "rng": self.rng.bit_generator.state,
+                    "generator": self.generator.get_state(),
+                    "config": asdict(self.config),
+                    "sac": self.sac.state_dict(),
+                    "buffer": self.buffer.state_dict(),
+                    "task": self.task.state_dict(),
+                    "eval_task": self.eval_task.state_dict(),
+                    "modules": {name: module.state_dict() for name, module in self.modules.items()},
+                    "provenance": self.provenance,
+                },
+            )
 
     def _restore(self, state: dict) -> None:
         missing = set(self.modules) - set(state["modules"])

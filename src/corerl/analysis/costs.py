@@ -6,7 +6,7 @@ import numpy as np
 
 BASELINE = "Env Dense"
 """The row (paper name) whose hours the others are divided by: SAC on the environment's reward alone."""
-PARTS = (
+WALL_PARTS = (
     "update",
     "initial search",
     "residual events",
@@ -73,7 +73,7 @@ def wall_split_table(groups) -> list[str]:
     if not rows:
         return []
     seen = {part for cells in rows.values() for _, runs in cells for r in runs for part in r["summary"]["wall_split_s"]}
-    parts = [p for p in PARTS if p in seen] + sorted(seen - set(PARTS))
+    parts = [p for p in WALL_PARTS if p in seen] + sorted(seen - set(WALL_PARTS))
     hours = {
         (row, task): float(np.mean([r["summary"]["wall_hours"] for r in rs]))
         for row, c in rows.items()
