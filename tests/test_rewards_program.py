@@ -696,3 +696,21 @@ def test_bench_relabel_runs_below_its_loop_sample():
 
     result = bench_relabel(transitions=300, loop_sample=20_000)  # the loop times only the transitions there are
     assert result["transitions"] == 300 and result["mode"] == "vector"  # bench_relabel checks both paths agree
+
+
+def test_bench_lockstep_times_the_same_networks_both_ways():
+    from corerl.bench import _lockstep_networks, bench_lockstep
+
+    def sizes(pairs):
+        return sum(p.numel() for net, _ in pairs for p in net.parameters()), sum(x.numel() for _, x in pairs)
+
+    together = sizes(_lockstep_networks(4, 8, 39, 4))
+    apart = [sizes(_lockstep_networks(1, 8, 39, 4)) for _ in range(4)]
+    # one agent: 2 critics (43-256-256-1) and an actor (39-256-256-8); 4 agents hold 4 times the weights and rows
+    one = 2 * (43 * 256 + 256 + 256 * 256 + 256 + 256 + 1) + (39 * 256 + 256 + 256 * 256 + 256 + 256 * 8 + 8)
+    assert apart[0] == (one, 8 * (2 * 43 + 39))
+    assert together == (4 * one, 4 * apart[0][1])
+    result = bench_lockstep(candidates=2, rows=8, turns=4)
+    assert result["lockstep ms"] > 0 and result["one after the other ms"] > 0
+    low, high = result["interquartile range"]
+    assert low <= result["lockstep / one after the other"] <= high

@@ -8,6 +8,7 @@
   convolution.
 - ``memory``: peak RSS of a ``core`` run configured for 500k MetaWorld steps with every buffer filled.
 - ``frames``: a short ``core`` run storing 48 px frames (corerl) vs 300 px (the authors' code): time and memory.
+- ``lockstep``: F_c's candidates' networks as one batched ensemble vs one after the other, forward and backward.
 """
 
 from __future__ import annotations
@@ -200,6 +201,58 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
         "train_speedup": round(default["train_ms"] / retained["train_ms"], 2),
         "score_speedup": round(default["score_ms"] / retained["score_ms"], 2),
         "grouped_vs_sequential": round(retained["grouped_train_ms"] / retained["train_ms"], 2),
+    }
+
+
+def _lockstep_networks(agents: int, rows: int, obs_dim: int, act_dim: int) -> list:
+    """``agents`` SAC agents' critics (``2 * agents`` members) and actors (``agents``) as two ensembles, each with
+    its inputs: ``[(critic, x), (actor, x)]``."""
+    import torch
+
+    from corerl.rl.networks import EnsembleMLP
+
+    critic = EnsembleMLP(2 * agents, obs_dim + act_dim, 1, 2, 256)
+    actor = EnsembleMLP(agents, obs_dim, 2 * act_dim, 2, 256)
+    return [(critic, torch.randn(2 * agents, rows, obs_dim + act_dim)), (actor, torch.randn(agents, rows, obs_dim))]
+
+
+def bench_lockstep(
+    candidates: int = 4, rows: int = 1024, obs_dim: int = 39, act_dim: int = 4, threads: int = 1, turns: int = 30
+) -> dict:
+    """Would training F_c's candidates in lockstep make a candidate's step cheaper? ms of the networks' forward and
+    backward for ``candidates`` SAC agents (2 critics and an actor each, the paper's 2 × 256 hidden layers, ``rows``
+    rows per member, each member its own input): every agent's networks as one ensemble (``2K`` critic members,
+    ``K`` actor members, one batched call per layer) vs ``K`` agents one after the other (the critic pair batched,
+    as a run's update does). Paired turns in this process, ``threads`` torch threads; the median of the ratios."""
+    import torch
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+
+    def step(pairs: list) -> None:
+        for net, x in pairs:
+            net(x).square().sum().backward()
+
+    together = _lockstep_networks(candidates, rows, obs_dim, act_dim)
+    apart = [_lockstep_networks(1, rows, obs_dim, act_dim) for _ in range(candidates)]
+    runs = {"lockstep": lambda: step(together), "one after the other": lambda: [step(p) for p in apart]}
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    for turn in range(turns + 2):
+        for name in list(runs)[:: 1 if turn % 2 else -1]:  # the order alternates
+            start = time.perf_counter()
+            runs[name]()
+            if turn >= 2:  # two warm-up turns
+                times[name].append(1000 * (time.perf_counter() - start))
+    ratios = [a / b for a, b in zip(times["lockstep"], times["one after the other"], strict=True)]
+    quartiles = np.percentile(ratios, [25, 50, 75])
+    return {
+        "candidates": candidates,
+        "rows": rows,
+        "threads": threads,
+        "turns": turns,
+        **{f"{name} ms": round(float(np.median(t)), 2) for name, t in times.items()},
+        "lockstep / one after the other": round(float(quartiles[1]), 3),
+        "interquartile range": [round(float(q), 3) for q in (quartiles[0], quartiles[2])],
     }
 
 

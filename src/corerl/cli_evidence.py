@@ -46,6 +46,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
         "memory": lambda: bench.bench_memory(args.steps or 500_000),
         "frames": lambda: bench.bench_frames(**task, **steps, threads=args.threads or 2),
         "layout": lambda: bench.bench_layout(**task, **steps),
+        "lockstep": lambda: bench.bench_lockstep(threads=args.threads or 1),
         "learning": lambda: bench.bench_learning(
             **task, **steps, seed=args.seed, eval_every=args.eval_every, out=args.out
         ),

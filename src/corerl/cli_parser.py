@@ -299,8 +299,8 @@ def build_parser(
         "Benchmarks, each beside its baseline, printed with the ratio: sac (the update vs Stable-Baselines3's), "
         "profile (where one SAC step's time goes, each part beside its matmul FLOPs at this CPU's matmul rate), "
         "overhead (the loop around it), relabel, render, reward-model, memory, layout (concurrent single-thread "
-        "runs vs one run on every thread) and learning (env-dense SAC on drawer-open, corerl vs SB3; the bench "
-        "extra).",
+        "runs vs one run on every thread), lockstep (F_c's candidates' networks batched vs one after the other) "
+        "and learning (env-dense SAC on drawer-open, corerl vs SB3; the bench extra).",
     )
     bench.add_argument(
         "what",
@@ -315,6 +315,7 @@ def build_parser(
             "frames",
             "learning",
             "layout",
+            "lockstep",
         ],
         help="which benchmark",
     )
@@ -334,7 +335,8 @@ def build_parser(
         "--threads",
         type=int_at_least(1),
         default=None,
-        help="torch threads (overhead, reward-model: default 2; profile: 1; sac: only this count instead of 1 and 2)",
+        help="torch threads (overhead, reward-model: default 2; profile, lockstep: 1; sac: only this count "
+        "instead of 1 and 2)",
     )
     bench.add_argument("--json", action="store_true", help="sac, profile: print the result as JSON")
     bench.add_argument(
