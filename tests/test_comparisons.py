@@ -22,6 +22,15 @@ def test_probability_of_improvement_is_the_per_task_pair_count_averaged_over_tas
     assert np.isnan(probability_of_improvement([[]], [[1]])[0])
 
 
+def test_an_interval_decides_the_papers_ordering_only_when_it_excludes_one_half():
+    from corerl.analysis.comparisons import ordering
+
+    assert ordering(0.51, 0.9) == "holds"
+    assert ordering(0.1, 0.49) == "reversed"
+    assert [ordering(0.5, 0.9), ordering(0.2, 0.5), ordering(0.3, 0.7)] == ["not resolved"] * 3
+    assert ordering(0.5, 0.5) == "tied"
+
+
 def test_probability_of_improvement_is_antisymmetric_and_its_interval_covers_the_truth():
     rng = np.random.default_rng(0)
     x = [rng.normal(1.0, 1.0, 50), rng.normal(1.0, 1.0, 50)]
@@ -67,7 +76,8 @@ def test_the_report_gives_p_core_over_each_other_method_and_writes_a_performance
     out = capsys.readouterr().out
     # CoRe [100, 100, 70] vs Env Dense [100, 100, 90]: per CoRe run 2/3, 2/3, 0 -> 4/9
     assert f"| Env Dense | {4 / 9:.2f} [" in out
-    assert "| FRM | 1.00 [1.00, 1.00] | button-press |" in out
+    assert "| FRM | 1.00 [1.00, 1.00] | holds | button-press 1.00 |" in out
+    assert f"| Env Dense | {4 / 9:.2f} [0.00, " in out and "| not resolved | button-press 0.44 |" in out
     assert "| CoRe |" not in out.split("P(CoRe > X) [95% CI]")[1].split("\n\n")[0]  # not compared with itself
     assert (tmp_path / "report-profile.png").stat().st_size > 10_000
     assert "P(CoRe > X)" in (tmp_path / "report.md").read_text()

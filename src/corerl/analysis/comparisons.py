@@ -47,19 +47,38 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
         if not shared:
             continue
         p, low, high = probability_of_improvement(mine, theirs)
-        lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {', '.join(shared)} |")
+        per_task = [
+            f"{t.split('/')[-1]} {probability_of_improvement([a], [b])[0]:.2f}"
+            for t, a, b in zip(tasks, mine, theirs, strict=True)
+            if len(a) and len(b)
+        ]
+        lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {ordering(low, high)} | {', '.join(per_task)} |")
     if not lines:
         return []
     return [
         "",
         f"**Probability of improvement** P({reference} > X): per task, the chance that a random {reference} run's "
         "final success exceeds a random run of X (ties count one half), averaged over the tasks both ran; 95 % "
-        "stratified-bootstrap CI (rliable's `probability_of_improvement`)",
+        "stratified-bootstrap CI (rliable's `probability_of_improvement`). The paper reports CoRe above each X: "
+        "*holds* when the CI lies above 0.5, *reversed* when below, *tied* when every pair of runs is "
+        "equal, *not resolved* when the CI holds 0.5; then each task's P",
         "",
-        f"| X | P({reference} > X) [95% CI] | tasks |",
-        "|---|---|---|",
+        f"| X | P({reference} > X) [95% CI] | {reference} > X | per task |",
+        "|---|---|---|---|",
         *lines,
     ]
+
+
+def ordering(low: float, high: float) -> str:
+    """What a CI of ``P(R > X)`` says of the claim R > X: ``holds`` (above 0.5), ``reversed`` (below), ``tied``
+    (0.5 in every bootstrap sample: every pair of runs equal, e.g. all at 0 %) or ``not resolved`` (it holds 0.5)."""
+    if low == high == 0.5:
+        return "tied"
+    if low > 0.5:
+        return "holds"
+    if high < 0.5:
+        return "reversed"
+    return "not resolved"
 
 
 def profile_plot(groups, path: Path) -> Path | None:
