@@ -368,8 +368,9 @@ class CodegenConfig:
 
     candidate_steps: Count = 4_750
     """Env steps of the short SAC training that scores each candidate (task completion, F_c); the paper gives no
-    value: 19000 / 4, CoRe's row split over one search's candidates (5 searches of 4 at 19000 each would add 380k
-    steps)."""
+    value: 19,000 / 4, the reward-learning table's "Initialize Formal Reward Steps" (corerl 0.1 read it as each F_c
+    candidate's training; since 0.2 it is CoRe's formal-only warm-up) split over one search's 4 candidates (5 searches
+    of 4 at 19,000 each would add 380k steps)."""
     feedback: CodegenFeedback = "critique"
     """Text2Reward's feedback between rounds: critique (offline, written from success and progress statistics) or
     human (the terminal shows the rollout video's path and reads the feedback text)."""

@@ -383,7 +383,7 @@ def _loop(fn, obs, act, target):
 def _check(total, components, n: int):
     """Why the outputs are unusable (wrong shape, not finite, components not summing to the total), or None.
 
-    The range is not checked: the method clips the total to its own clip (the paper's FRM to [-0.5, 0.5]).
+    The range is not checked: the method clips the total to its own clip (CoRe's formal reward: ``frm.clip``, [-1, 1]).
     """
     if total.shape != (n,):
         return f"total reward has shape {total.shape}, expected ({n},)"
