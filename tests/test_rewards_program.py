@@ -714,3 +714,14 @@ def test_bench_lockstep_times_the_same_networks_both_ways():
     assert result["lockstep ms"] > 0 and result["one after the other ms"] > 0
     low, high = result["interquartile range"]
     assert low <= result["lockstep / one after the other"] <= high
+
+
+def test_cnn_flops_count_the_residual_cnns_multiply_adds_by_hand():
+    from corerl.bench import cnn_flops
+    from corerl.rewards.residual import EnsembleCNN
+
+    # 48 px: conv 3-16 k5 s3 -> 15x15, 16-32 k3 s2 -> 7x7, 32-64 -> 3x3, 64-128 -> 1x1, linear 128 -> 1
+    macs = [15 * 15 * 16 * 3 * 25, 7 * 7 * 32 * 16 * 9, 3 * 3 * 64 * 32 * 9, 1 * 1 * 128 * 64 * 9, 128]
+    assert cnn_flops(EnsembleCNN(1, 48).nets[0], 48) == (2 * sum(macs), 2 * macs[0])
+    forward_84, _ = cnn_flops(EnsembleCNN(1, 84).nets[0], 84)  # 27x27, 13x13, 6x6, 2x2
+    assert forward_84 == 2 * (27 * 27 * 16 * 75 + 13 * 13 * 32 * 144 + 6 * 6 * 64 * 288 + 2 * 2 * 128 * 576 + 512)

@@ -134,6 +134,29 @@ def bench_render(task_name: str = "metaworld/sweep-into", frames: int = 100) -> 
     return out
 
 
+def cnn_flops(net, size: int) -> tuple[int, int]:
+    """``(forward, first layer)`` FLOPs (2 per multiply-add) of one frame of ``size`` px through one member ``net``
+    of the residual CNN, from its convolutions' and linear layer's output shapes."""
+    import torch
+    from torch import nn
+
+    flops: list[int] = []
+
+    def count(layer, _, out):
+        if isinstance(layer, nn.Conv2d):
+            per_output = layer.in_channels // layer.groups * layer.kernel_size[0] * layer.kernel_size[1]
+            flops.append(2 * out.numel() * per_output)
+        elif isinstance(layer, nn.Linear):
+            flops.append(2 * layer.in_features * layer.out_features)
+
+    hooks = [m.register_forward_hook(count) for m in net if isinstance(m, nn.Conv2d | nn.Linear)]
+    with torch.no_grad():
+        net(torch.zeros(1, 3, size, size))
+    for hook in hooks:
+        hook.remove()
+    return sum(flops), flops[0]
+
+
 def _reward_model_child(frames: int, size: int, threads: int, retain: bool) -> dict:
     """In a fresh process: ms of one reward-model training pass (forward + backward of 3 members on ``frames``
     frames each; sequential members and one grouped convolution) and of scoring ``4 * frames`` frames with the
@@ -165,6 +188,9 @@ def _reward_model_child(frames: int, size: int, threads: int, retain: bool) -> d
         "grouped_train_ms": run_grouped,
         "score_ms": lambda: scorer.reward(shown),
     }
+    from corerl.bench_profile import matmul_gflops
+
+    rate = matmul_gflops(200)  # before the passes and after them: the VM's speed drifts
     out: dict = {"retained": retained}
     for name, fn in runs.items():
         fn()
@@ -172,6 +198,11 @@ def _reward_model_child(frames: int, size: int, threads: int, retain: bool) -> d
         for _ in range(3):
             fn()
         out[name] = round(1000 * (time.perf_counter() - start) / 3, 1)
+    forward, first = cnn_flops(seq.nets[0], size)
+    # training: forward, weight gradients (as many FLOPs) and input gradients (no frame gradient for the first layer)
+    out["train_gflop"] = 3 * frames * (3 * forward - first) / 1e9
+    out["score_gflop"] = 3 * 4 * frames * forward / 1e9
+    out["matmul_gflop_per_s"] = round(max(rate, matmul_gflops(200)), 1)
     return out
 
 
@@ -183,6 +214,8 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from corerl.rewards.residual import EnsembleCNN
+
     best: dict[str, dict] = {}
     for _ in range(repeats):
         for name, retain in (("glibc_default", False), ("retained", True)):
@@ -192,6 +225,11 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
             for key, value in row.items():
                 if key.endswith("_ms"):
                     kept[key] = min(kept[key], value)
+            kept["matmul_gflop_per_s"] = max(kept["matmul_gflop_per_s"], row["matmul_gflop_per_s"])
+    for kept in best.values():  # the fastest pass's rate
+        for part in ("train", "score"):
+            kept[f"{part}_gflop_per_s"] = round(kept[f"{part}_gflop"] / kept[f"{part}_ms"] * 1000, 1)
+            kept[f"{part}_gflop"] = round(kept[f"{part}_gflop"], 3)
     default, retained = best["glibc_default"], best["retained"]
     return {
         "frames": frames,
@@ -201,6 +239,10 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
         "train_speedup": round(default["train_ms"] / retained["train_ms"], 2),
         "score_speedup": round(default["score_ms"] / retained["score_ms"], 2),
         "grouped_vs_sequential": round(retained["grouped_train_ms"] / retained["train_ms"], 2),
+        "forward_mflop_per_frame": round(cnn_flops(EnsembleCNN(1, size).nets[0], size)[0] / 1e6, 3),
+        "note": "*_gflop_per_s: the pass's convolution and linear FLOPs over its fastest time; matmul_gflop_per_s: a "
+        "1024 x 256 x 256 float32 matmul in the same processes before and after the passes, the fastest (the SAC "
+        "profile's reference rate)",
     }
 
 
