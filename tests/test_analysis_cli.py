@@ -60,7 +60,13 @@ def _first_program(out: str) -> str:
 def test_frm_writes_each_tasks_own_programs_from_its_description(short_episodes, capsys):
     base = ["frm", "--labels", "20", "--iterations", "1", "--seed", "3"]
     assert main([*base, "--task", "metaworld/drawer-open"]) == 0
-    drawer = _first_program(capsys.readouterr().out)
+    out = capsys.readouterr().out
+    # every first candidate on its own line with its components: the 4 variants, the reach term in 2 of them
+    lines = re.findall(r"^  ([0-9a-f]{8}) F_p \d\.\d{3}  (.+)$", out, re.M)
+    assert len(lines) == 4 and len({cid for cid, _ in lines}) == 4
+    assert all("drawer_handle_to_target" in names for _, names in lines)
+    assert sum("hand_to_drawer_handle" in names for _, names in lines) >= 2
+    drawer = _first_program(out)
     assert main([*base, "--task", "metaworld/button-press"]) == 0
     button = _first_program(capsys.readouterr().out)
     assert drawer != button

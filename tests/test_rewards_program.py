@@ -725,3 +725,16 @@ def test_cnn_flops_count_the_residual_cnns_multiply_adds_by_hand():
     assert cnn_flops(EnsembleCNN(1, 48).nets[0], 48) == (2 * sum(macs), 2 * macs[0])
     forward_84, _ = cnn_flops(EnsembleCNN(1, 84).nets[0], 84)  # 27x27, 13x13, 6x6, 2x2
     assert forward_84 == 2 * (27 * 27 * 16 * 75 + 13 * 13 * 32 * 144 + 6 * 6 * 64 * 288 + 2 * 2 * 128 * 576 + 512)
+
+
+def test_component_names_are_read_off_the_return_statement_without_running_it():
+    from corerl.rewards.program import component_names
+
+    source = (
+        "import numpy as np\n\ndef reward_function(observation, action, target_pos):\n"
+        "    reach = 1.0\n    if reach > 2:\n        return 0.0, {}\n"
+        "    return reach, {'reach': reach, 'goal_up': 0.0}\n"
+    )
+    assert component_names(source) == ["reach", "goal_up"]
+    assert component_names("def reward_function(o, a, t):\n    return 1.0\n") == []
+    assert component_names("def reward_function(:") == []

@@ -56,12 +56,13 @@ def _cmd_frm(args: argparse.Namespace) -> None:
     )
     tail = records.pop()
     print(f"{args.task}: {tail['labels']} labels, proposer {formal.proposer}, teacher {teacher.teacher}")
-    for r in records:
-        parts = [
-            f"{cid[:8]} " + (f"F_p {fp:.3f}" if fp is not None else f"rejected ({reason[:60]})")
-            for cid, status, fp, reason in r["candidates"]
-        ]
-        print(f"search {r['iteration']}: " + "; ".join(parts) + f"  -> best {r['best'][:8]} F_p {r['best_fp']:.3f}")
+    for r in records:  # one line per candidate: its id, F_p (or why it was rejected) and components
+        print(f"search {r['iteration']}: best {r['best'][:8]} F_p {r['best_fp']:.3f}")
+        for cid, _, fp, reason, names in r["candidates"]:
+            scored = f"F_p {fp:.3f}" if fp is not None else f"rejected ({reason[:60]})"
+            print(f"  {cid[:8]} {scored}" + (f"  {', '.join(names)}" if names else ""))
+    if args.out is not None:
+        print(f"every program: {Path(args.out) / 'formal' / 'candidates'}")
     print("chosen program:\n" + tail["best_source"])
 
 

@@ -99,6 +99,7 @@ def run_frm(
     from corerl.feedback.client import ChatClient
     from corerl.rewards.formal import FormalRewardSearch, fp_scorer, policy_feedback
     from corerl.rewards.offline_writer import offline_proposer
+    from corerl.rewards.program import component_names
     from corerl.rewards.proposers import LLMProposer
 
     spec = task_spec(task, description)
@@ -120,7 +121,11 @@ def run_frm(
         records.append(
             {
                 "iteration": iteration,
-                "candidates": [(c.id, c.status, c.fp, c.reason) for c in search.history if c.iteration == iteration],
+                "candidates": [
+                    (c.id, c.status, c.fp, c.reason, component_names(c.source))
+                    for c in search.history
+                    if c.iteration == iteration
+                ],
                 "best": best.id,
                 "best_fp": best.fp,
             }

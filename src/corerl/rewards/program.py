@@ -101,6 +101,23 @@ _MODULE_ATTRS = {"numpy": _NUMPY_ATTRS, "math": _MATH_ATTRS, "numpy.linalg": {"n
 _SUBMODULES = {"numpy.linalg"}  # attributes of the provided modules that are modules themselves
 
 
+def component_names(source: str) -> list[str]:
+    """The component names a program's ``reward_function`` returns, read off its source without running it: the
+    string keys of a dict literal in a ``return total, {...}`` statement (the last in the source), else ``[]``."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return []
+    found: list[tuple[int, list[str]]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Return) and isinstance(node.value, ast.Tuple) and len(node.value.elts) == 2:
+            parts = node.value.elts[1]
+            if isinstance(parts, ast.Dict):
+                keys = [k.value for k in parts.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)]
+                found.append((node.lineno, keys))
+    return max(found)[1] if found else []
+
+
 def _module_path(node: ast.AST) -> str | None:
     """The module an expression evaluates to (``numpy``, ``math``, ``numpy.linalg``), or None for any other value."""
     if isinstance(node, ast.Name):
