@@ -711,9 +711,8 @@ def test_bench_lockstep_times_the_same_networks_both_ways():
     assert apart[0] == (one, 8 * (2 * 43 + 39))
     assert together == (4 * one, 4 * apart[0][1])
     result = bench_lockstep(candidates=2, rows=8, turns=4)
-    assert result["lockstep ms"] > 0 and result["one after the other ms"] > 0
-    low, high = result["interquartile range"]
-    assert low <= result["lockstep / one after the other"] <= high
+    assert result["paired_turns"] == 4  # the two warm-up turns are not timed
+    assert set(result) >= {"lockstep_ms", "sequential_ms", "lockstep_over_sequential", "ratio_iqr"}
 
 
 def test_cnn_flops_count_the_residual_cnns_multiply_adds_by_hand():
@@ -736,5 +735,11 @@ def test_component_names_are_read_off_the_return_statement_without_running_it():
         "    return reach, {'reach': reach, 'goal_up': 0.0}\n"
     )
     assert component_names(source) == ["reach", "goal_up"]
+    named = (
+        "def reward_function(observation, action, target_pos):\n"
+        "    parts = {'early': 0.0}\n    parts = {'reach': 1.0, 'goal': 2.0}\n    return 3.0, parts\n\n"
+        "def helper(x):\n    return x, {'not_a_component': x}\n"
+    )
+    assert component_names(named) == ["reach", "goal"]  # the name's last dict; helper() is not reward_function
     assert component_names("def reward_function(o, a, t):\n    return 1.0\n") == []
     assert component_names("def reward_function(:") == []

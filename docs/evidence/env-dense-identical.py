@@ -1,7 +1,8 @@
 """Do two corerl source trees train `env-dense` identically? The check behind reusing the depth sweep's `env-dense`
 trials (code c4501a8) as the ablation sweep's (code 414169d): both trees train the same short run in fresh
-processes, then every logged metric but the clocks and every tensor of the final checkpoint (networks, optimiser
-state, replay buffer, random-generator and simulator states) are compared for equality, bit for bit.
+processes, then every logged metric but the clocks and every value of the final checkpoint (networks, optimiser
+state, replay buffer, random-generator and simulator states, counters; not its clocks, provenance or config, which
+the sweep compares itself) are compared for equality, bit for bit.
 
     python docs/evidence/env-dense-identical.py SRC_A SRC_B [--task T] [--steps N] [--hidden-layers L]
 
@@ -20,6 +21,14 @@ import tempfile
 from pathlib import Path
 
 CLOCKS = {"steps_per_s", "wall_s"}
+NOT_COMPARED = {"wall_s", "timing", "provenance", "config"}  # top-level checkpoint keys: clocks and records
+
+
+def imported_from(src: str) -> Path:
+    """The corerl package a process with ``PYTHONPATH=src`` imports (it must be ``src``'s)."""
+    code = "import corerl; print(corerl.__file__)"
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": src}, capture_output=True)
+    return Path(out.stdout.decode().strip()).resolve()
 
 
 def train(src: str, out: Path, args) -> None:
@@ -37,27 +46,24 @@ def metrics(run: Path) -> list[dict]:
         return [{k: v for k, v in row.items() if k not in CLOCKS} for row in csv.DictReader(f)]
 
 
-def tensors(obj, prefix: str = "") -> dict:
-    """Every torch tensor and numpy array in a checkpoint, by its path."""
-    import numpy as np
-    import torch
-
+def leaves(obj, prefix: str = "") -> dict:
+    """Every leaf of a checkpoint (tensors, arrays, numbers, strings) by its path."""
     if isinstance(obj, dict):
-        return {k: v for key, value in obj.items() for k, v in tensors(value, f"{prefix}{key}.").items()}
+        return {k: v for key, value in obj.items() for k, v in leaves(value, f"{prefix}{key}.").items()}
     if isinstance(obj, list | tuple):
-        return {k: v for i, value in enumerate(obj) for k, v in tensors(value, f"{prefix}{i}.").items()}
-    return {prefix: obj} if isinstance(obj, torch.Tensor | np.ndarray) else {}
+        return {k: v for i, value in enumerate(obj) for k, v in leaves(value, f"{prefix}{i}.").items()}
+    return {prefix: obj}
 
 
 def same(x, y) -> bool:
     import numpy as np
+    import torch
 
-    return (
-        type(x) is type(y)
-        and x.shape == y.shape
-        and x.dtype == y.dtype
-        and np.array_equal(np.asarray(x), np.asarray(y))
-    )
+    if type(x) is not type(y):
+        return False
+    if isinstance(x, torch.Tensor | np.ndarray):
+        return x.shape == y.shape and x.dtype == y.dtype and np.array_equal(np.asarray(x), np.asarray(y))
+    return x == y
 
 
 def main() -> int:
@@ -70,6 +76,10 @@ def main() -> int:
     args = parser.parse_args()
     import torch
 
+    for src in (args.src_a, args.src_b):
+        if not imported_from(src).is_relative_to(Path(src).resolve()):
+            print(f"PYTHONPATH={src} imports corerl from {imported_from(src)}, not from {src}")
+            return 2
     with tempfile.TemporaryDirectory() as tmp:
         runs = [Path(tmp) / "a", Path(tmp) / "b"]
         for src, run in zip((args.src_a, args.src_b), runs, strict=True):
@@ -77,12 +87,16 @@ def main() -> int:
         differences = []
         if metrics(runs[0]) != metrics(runs[1]):
             differences.append("metrics.csv differs")
-        a, b = (tensors(torch.load(r / "checkpoints" / "latest.pt", weights_only=False)) for r in runs)
+        a, b = (
+            leaves({k: v for k, v in torch.load(r / "checkpoints" / "latest.pt", weights_only=False).items()
+                    if k not in NOT_COMPARED})
+            for r in runs
+        )  # fmt: skip
         differences += [f"only in one checkpoint: {k}" for k in sorted(set(a) ^ set(b))]
-        differences += [f"tensor differs: {k}" for k in sorted(set(a) & set(b)) if not same(a[k], b[k])]
+        differences += [f"differs: {k}" for k in sorted(set(a) & set(b)) if not same(a[k], b[k])]
         for line in differences:
             print(line)
-        print(f"{len(metrics(runs[0]))} metric rows, {len(a)} checkpoint arrays: "
+        print(f"{len(metrics(runs[0]))} metric rows, {len(a)} checkpoint values: "
               + ("identical" if not differences else f"{len(differences)} differences"))  # fmt: skip
     return 1 if differences else 0
 

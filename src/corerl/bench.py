@@ -240,9 +240,9 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
         "score_speedup": round(default["score_ms"] / retained["score_ms"], 2),
         "grouped_vs_sequential": round(retained["grouped_train_ms"] / retained["train_ms"], 2),
         "forward_mflop_per_frame": round(cnn_flops(EnsembleCNN(1, size).nets[0], size)[0] / 1e6, 3),
-        "note": "*_gflop_per_s: the pass's convolution and linear FLOPs over its fastest time; matmul_gflop_per_s: a "
-        "1024 x 256 x 256 float32 matmul in the same processes before and after the passes, the fastest (the SAC "
-        "profile's reference rate)",
+        "note": "*_gflop_per_s: the pass's convolution and linear FLOPs over its fastest time; matmul_gflop_per_s: the "
+        "highest median rate of a 1024 x 256 x 256 float32 matmul, measured before and after the passes in the same "
+        "processes at the same threads",
     }
 
 
@@ -265,7 +265,8 @@ def bench_lockstep(
     backward for ``candidates`` SAC agents (2 critics and an actor each, the paper's 2 × 256 hidden layers, ``rows``
     rows per member, each member its own input): every agent's networks as one ensemble (``2K`` critic members,
     ``K`` actor members, one batched call per layer) vs ``K`` agents one after the other (the critic pair batched,
-    as a run's update does). Paired turns in this process, ``threads`` torch threads; the median of the ratios."""
+    as a run's update does; the actor a one-member ensemble, a batched call where a run's actor makes a plain one).
+    Paired turns in this process, ``threads`` torch threads; the median of the paired ratios."""
     import torch
 
     torch.set_num_threads(threads)
@@ -277,7 +278,7 @@ def bench_lockstep(
 
     together = _lockstep_networks(candidates, rows, obs_dim, act_dim)
     apart = [_lockstep_networks(1, rows, obs_dim, act_dim) for _ in range(candidates)]
-    runs = {"lockstep": lambda: step(together), "one after the other": lambda: [step(p) for p in apart]}
+    runs = {"lockstep": lambda: step(together), "sequential": lambda: [step(p) for p in apart]}
     times: dict[str, list[float]] = {name: [] for name in runs}
     for turn in range(turns + 2):
         for name in list(runs)[:: 1 if turn % 2 else -1]:  # the order alternates
@@ -285,16 +286,16 @@ def bench_lockstep(
             runs[name]()
             if turn >= 2:  # two warm-up turns
                 times[name].append(1000 * (time.perf_counter() - start))
-    ratios = [a / b for a, b in zip(times["lockstep"], times["one after the other"], strict=True)]
+    ratios = [a / b for a, b in zip(times["lockstep"], times["sequential"], strict=True)]
     quartiles = np.percentile(ratios, [25, 50, 75])
     return {
         "candidates": candidates,
         "rows": rows,
         "threads": threads,
-        "turns": turns,
-        **{f"{name} ms": round(float(np.median(t)), 2) for name, t in times.items()},
-        "lockstep / one after the other": round(float(quartiles[1]), 3),
-        "interquartile range": [round(float(q), 3) for q in (quartiles[0], quartiles[2])],
+        "paired_turns": len(ratios),
+        **{f"{name}_ms": round(float(np.median(t)), 2) for name, t in times.items()},
+        "lockstep_over_sequential": round(float(quartiles[1]), 3),
+        "ratio_iqr": [round(float(q), 3) for q in (quartiles[0], quartiles[2])],
     }
 
 

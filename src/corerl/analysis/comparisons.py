@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl.analysis.figures import save_figure
-from corerl.analysis.stats import performance_profile, probability_of_improvement
+from corerl.analysis.stats import performance_profile, probability_of_improvement, task_improvement
 
 REFERENCE = "CoRe"
 """The method (its paper row) every other row is compared with in ``P(X > Y)``."""
@@ -48,7 +48,7 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
             continue
         p, low, high = probability_of_improvement(mine, theirs)
         per_task = [
-            f"{t.split('/')[-1]} {probability_of_improvement([a], [b])[0]:.2f}"
+            f"{t.split('/')[-1]} {float(task_improvement(np.asarray(a, float), np.asarray(b, float))):.2f}"
             for t, a, b in zip(tasks, mine, theirs, strict=True)
             if len(a) and len(b)
         ]
@@ -60,8 +60,8 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
         f"**Probability of improvement** P({reference} > X): per task, the chance that a random {reference} run's "
         "final success exceeds a random run of X (ties count one half), averaged over the tasks both ran; 95 % "
         "stratified-bootstrap CI (rliable's `probability_of_improvement`). The paper reports CoRe above each X: "
-        "*holds* when the CI lies above 0.5, *reversed* when below, *tied* when every pair of runs is "
-        "equal, *not resolved* when the CI holds 0.5; then each task's P",
+        "*holds* when the CI lies above 0.5, *reversed* when below, *tied* when every bootstrap sample "
+        "is exactly 0.5 (e.g. every pair of runs equal), *not resolved* when the CI holds 0.5; then each task's P",
         "",
         f"| X | P({reference} > X) [95% CI] | {reference} > X | per task |",
         "|---|---|---|---|",
@@ -71,7 +71,8 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
 
 def ordering(low: float, high: float) -> str:
     """What a CI of ``P(R > X)`` says of the claim R > X: ``holds`` (above 0.5), ``reversed`` (below), ``tied``
-    (0.5 in every bootstrap sample: every pair of runs equal, e.g. all at 0 %) or ``not resolved`` (it holds 0.5)."""
+    (exactly 0.5 in every bootstrap sample, as when every pair of runs is equal, e.g. all at 0 %) or ``not
+    resolved`` (it holds 0.5)."""
     if low == high == 0.5:
         return "tied"
     if low > 0.5:

@@ -55,8 +55,8 @@ def _tail(confidence: float) -> float:
     return 100 * (1 - confidence) / 2
 
 
-def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``P(x > y)`` over the last axis of each (ties one half): ``x`` ``[..., n]``, ``y`` ``[..., m]``."""
+def task_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """One task's ``P(x > y)`` over the last axis of each (ties one half): ``x`` ``[..., n]``, ``y`` ``[..., m]``."""
     diff = x[..., :, None] - y[..., None, :]
     return (diff > 0).mean((-2, -1)) + 0.5 * (diff == 0).mean((-2, -1))
 
@@ -80,10 +80,12 @@ def probability_of_improvement(
     if not pairs:
         return float("nan"), float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    point = float(np.mean([_improvement(x, y) for x, y in pairs]))
+    point = float(np.mean([task_improvement(x, y) for x, y in pairs]))
     samples = np.zeros(reps)
     for x, y in pairs:
-        samples += _improvement(x[rng.integers(0, len(x), (reps, len(x)))], y[rng.integers(0, len(y), (reps, len(y)))])
+        samples += task_improvement(
+            x[rng.integers(0, len(x), (reps, len(x)))], y[rng.integers(0, len(y), (reps, len(y)))]
+        )
     low, high = np.percentile(samples / len(pairs), [_tail(confidence), 100 - _tail(confidence)])
     return point, float(low), float(high)
 

@@ -103,19 +103,27 @@ _SUBMODULES = {"numpy.linalg"}  # attributes of the provided modules that are mo
 
 def component_names(source: str) -> list[str]:
     """The component names a program's ``reward_function`` returns, read off its source without running it: the
-    string keys of a dict literal in a ``return total, {...}`` statement (the last in the source), else ``[]``."""
+    string keys of the dict in its last ``return total, {...}`` (a dict literal, or a name last bound to one in the
+    function before that return), else ``[]``."""
     try:
         tree = ast.parse(source)
     except SyntaxError:
         return []
-    found: list[tuple[int, list[str]]] = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Return) and isinstance(node.value, ast.Tuple) and len(node.value.elts) == 2:
+    functions = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "reward_function"]
+    if not functions:
+        return []
+    nodes = sorted(ast.walk(functions[-1]), key=lambda n: (getattr(n, "lineno", 0), getattr(n, "col_offset", 0)))
+    dicts: dict[str, ast.Dict] = {}  # name -> the dict literal last bound to it so far
+    names: list[str] = []
+    for node in nodes:
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict):
+            dicts.update({t.id: node.value for t in node.targets if isinstance(t, ast.Name)})
+        elif isinstance(node, ast.Return) and isinstance(node.value, ast.Tuple) and len(node.value.elts) == 2:
             parts = node.value.elts[1]
+            parts = dicts.get(parts.id) if isinstance(parts, ast.Name) else parts
             if isinstance(parts, ast.Dict):
-                keys = [k.value for k in parts.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)]
-                found.append((node.lineno, keys))
-    return max(found)[1] if found else []
+                names = [k.value for k in parts.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)]
+    return names
 
 
 def _module_path(node: ast.AST) -> str | None:
