@@ -214,8 +214,6 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from corerl.rewards.residual import EnsembleCNN
-
     best: dict[str, dict] = {}
     for _ in range(repeats):
         for name, retain in (("glibc_default", False), ("retained", True)):
@@ -239,7 +237,7 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
         "train_speedup": round(default["train_ms"] / retained["train_ms"], 2),
         "score_speedup": round(default["score_ms"] / retained["score_ms"], 2),
         "grouped_vs_sequential": round(retained["grouped_train_ms"] / retained["train_ms"], 2),
-        "forward_mflop_per_frame": round(cnn_flops(EnsembleCNN(1, size).nets[0], size)[0] / 1e6, 3),
+        "forward_mflop_per_frame": round(retained["score_gflop"] * 1e3 / (3 * 4 * frames), 3),  # scoring: forwards only
         "note": "*_gflop_per_s: the pass's convolution and linear FLOPs over its fastest time; matmul_gflop_per_s: the "
         "highest median rate of a 1024 x 256 x 256 float32 matmul, measured before and after the passes in the same "
         "processes at the same threads",
