@@ -224,6 +224,7 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
                 if key.endswith("_ms"):
                     kept[key] = min(kept[key], value)
             kept["matmul_gflop_per_s"] = max(kept["matmul_gflop_per_s"], row["matmul_gflop_per_s"])
+    forward_mflop = best["retained"]["score_gflop"] * 1e3 / (3 * 4 * frames)  # scoring: forward passes only
     for kept in best.values():  # the fastest pass's rate
         for part in ("train", "score"):
             kept[f"{part}_gflop_per_s"] = round(kept[f"{part}_gflop"] / kept[f"{part}_ms"] * 1000, 1)
@@ -237,7 +238,7 @@ def bench_reward_model(frames: int = 1280, size: int = 48, threads: int = 2, rep
         "train_speedup": round(default["train_ms"] / retained["train_ms"], 2),
         "score_speedup": round(default["score_ms"] / retained["score_ms"], 2),
         "grouped_vs_sequential": round(retained["grouped_train_ms"] / retained["train_ms"], 2),
-        "forward_mflop_per_frame": round(retained["score_gflop"] * 1e3 / (3 * 4 * frames), 3),  # scoring: forwards only
+        "forward_mflop_per_frame": round(forward_mflop, 3),
         "note": "*_gflop_per_s: the pass's convolution and linear FLOPs over its fastest time; matmul_gflop_per_s: the "
         "highest median rate of a 1024 x 256 x 256 float32 matmul, measured before and after the passes in the same "
         "processes at the same threads",
