@@ -142,7 +142,7 @@ def test_the_core_help_is_under_200_lines_and_help_all_lists_every_section(monke
         lines = _help_of(capsys, "--method", "core").splitlines()
         assert len(lines) < 200 and max(map(len, lines)) <= columns
     brief = _help_of(capsys, "--method", "core")
-    assert "--teacher.noise-scale" not in brief and "(12 more: --help-all)" in brief  # the calibration knobs
+    assert "--teacher.noise-scale" not in brief and "(14 more: --help-all)" in brief  # the calibration knobs
     assert "--teacher.noise-scale" in _help_of(capsys, "--method", "core", "--help-all")
     every = {
         f"{flag(name)}.*" for name, spec in field_specs(TrainConfig).items() if dataclasses.is_dataclass(spec.kind)

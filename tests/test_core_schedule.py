@@ -109,6 +109,29 @@ def test_warmup_switch_reset_and_the_fused_reward_of_a_constant_program(tmp_path
     assert (tmp_path / "run" / "formal" / "initial" / f"1_{program.name}").read_text() == program.read_text()
 
 
+@pytest.mark.parametrize(("method", "after", "resets"), [("frm", 0.8, []), ("frm-fused", 0.4, [RANDOM + WARMUP])])
+def test_frm_fused_is_core_without_the_residual_and_frm_keeps_one_weight(tmp_path, method, after, resets):
+    """frm-fused trains the formal reward at weight 1 in the warm-up and 1 - alpha = 0.5 after it, with the
+    critic reset at the switch; frm trains it at weight 1 throughout, with no reset."""
+    program = _constant_program(tmp_path, 0.8)
+    config = _core(tmp_path, method=method, steps=500, frm={"initial_programs": str(program), "searches": 1})
+    trainer = Trainer(config, tmp_path / "run")
+    trained, update = [], trainer.sac.update
+
+    def recorded(batch):
+        trained.append((trainer.step, batch.reward.unique().tolist()))
+        return update(batch)
+
+    trainer.sac.update = recorded
+    summary = trainer.run()
+    assert "residual" not in trainer.buffer.reward_names and summary["critic_reset_steps"] == resets
+    assert summary["reward_weights"] == {"formal": after / 0.8}
+    switch = RANDOM + WARMUP
+    before = {v for step, values in trained if step < switch for v in values}
+    late = {v for step, values in trained if step > switch for v in values}
+    assert sorted(before) == pytest.approx([0.8]) and sorted(late) == pytest.approx([after])
+
+
 def test_clip_fusion_is_the_old_sum_without_warmup_or_reset(tmp_path):
     program = _constant_program(tmp_path, 0.8)
     config = _core(

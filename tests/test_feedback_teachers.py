@@ -1,5 +1,7 @@
 """Offline teachers (simulated VLM, scripted) and CoRe's video-level labeler over the fake server."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -27,6 +29,14 @@ def test_importance_weights_interpolate_then_softmax():
     dense = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
     assert w == pytest.approx(np.exp(dense) / np.exp(dense).sum())
     assert importance_weights([0.3], 4) == pytest.approx(np.full(4, 0.25))
+
+
+def test_importance_weights_put_each_score_on_the_step_that_was_shown():
+    # a 20-step clip shows steps 0, 10 and 19 (linspace 0, 9.5, 19 rounded): score 0.5 belongs to step 10 exactly
+    w = importance_weights([0.0, 0.5, 1.0], 20)
+    dense = np.concatenate([np.arange(11) * 0.05, 0.5 + np.arange(1, 10) * (0.5 / 9)])
+    assert dense[10] == 0.5 and dense[9] == pytest.approx(0.45) and dense[19] == pytest.approx(1.0)
+    assert w == pytest.approx(np.exp(dense) / np.exp(dense).sum(), rel=1e-12)
 
 
 def test_preference_rejects_bad_labels():
@@ -92,6 +102,24 @@ def test_simulated_vlm_at_image_level_reads_the_last_step_like_the_real_image_la
     changed = _sweep_segment((0.6, 0.80))
     changed.obs[-1, 4:7] = [0.3, 0.5, 0.02]
     assert teacher.label([SegmentPair(first, changed, "a")])[0].y != 1.0
+
+
+def test_image_level_misreads_more_than_the_video_level():
+    """One still frame: the perception noise x image_noise_scale and the threshold x image_threshold_scale."""
+    config = TeacherConfig(noise_scale=0.1, image_noise_scale=2.0, image_threshold_scale=3.5)  # small: no clipping
+    video = SimulatedVLM(config, 0, "metaworld/sweep-into", 1, "video")
+    image = SimulatedVLM(config, 0, "metaworld/sweep-into", 1, "image")
+    exact = SimulatedVLM(replace(config, noise_scale=0.0), 0, "metaworld/sweep-into", 1, "video")
+    frames = _sweep_segment((0.65, 0.75)).obs[5:15]  # mid-task, away from completion 0 and 1
+    truth = exact.perceive(frames)[0]
+    video_error, image_error = video.perceive(frames)[0] - truth, image.perceive(frames)[0] - truth
+    assert np.abs(video_error).max() > 0.01
+    np.testing.assert_allclose(image_error, 2.0 * video_error, atol=1e-9)  # the same frame, the same draw
+    # a last-frame gap of 0.1 completion (14.5 mm of the cube's 0.145 m): above the threshold 0.07, below 3.5 x
+    quiet = replace(config, noise_scale=0.0, score_noise=0.0)
+    pair = SegmentPair(_sweep_segment((0.6, 0.70)), _sweep_segment((0.6, 0.7145)), "g")
+    assert SimulatedVLM(quiet, 0, "metaworld/sweep-into", 1, "video").label([pair])[0].y == 1.0
+    assert SimulatedVLM(quiet, 0, "metaworld/sweep-into", 1, "image").label([pair])[0].y == 0.5
 
 
 def test_simulated_vlm_follows_the_prompt_rules():

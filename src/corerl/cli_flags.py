@@ -27,7 +27,8 @@ ADVANCED: dict[type, frozenset[str]] = {
     TrainConfig: frozenset({"reward_batch", "buffer_capacity", "video_size", "progress_bar", "retain_freed_memory"}),
     SACConfig: frozenset({"alpha_lr", "init_temperature", "tau", "target_update_every", "log_std_min", "log_std_max"}),
     TeacherConfig: frozenset(
-        {"noise_scale", "threshold_scale", "not_started", "depth_weight", "confusions", "score_noise", "score_step"}
+        {"noise_scale", "threshold_scale", "image_noise_scale", "image_threshold_scale", "not_started", "depth_weight"}
+        | {"confusions", "score_noise", "score_step"}
         | {"beta", "gamma", "eps_mistake", "eps_skip", "eps_equal"}
     ),
     FormalConfig: frozenset({"init_eval_episodes", "feedback_episodes", "cpu_s", "memory_mb"}),

@@ -87,9 +87,9 @@ def importance_weights(
 ) -> np.ndarray:
     """Per-frame completion scores -> importance weights over ``length`` steps (paper: interpolate, softmax).
 
-    The ``n`` scores sit at evenly spaced steps ``0 .. length-1``; they are linearly interpolated to every step
-    and softmax-normalised: ``softmax(interp(scores) / temperature)`` (``temperature`` 1 = the paper; smaller
-    is more peaked).
+    The ``n`` scores sit at the steps that were shown (:func:`frame_positions`: evenly spaced over ``0 ..
+    length-1``, rounded to whole steps); they are linearly interpolated to every step and softmax-normalised:
+    ``softmax(interp(scores) / temperature)`` (``temperature`` 1 = the paper; smaller is more peaked).
     """
     scores = np.asarray(scores, dtype=np.float64)
     if scores.ndim != 1 or len(scores) == 0:
@@ -99,7 +99,7 @@ def importance_weights(
     if len(scores) == 1:
         dense = np.full(length, scores[0])
     else:
-        dense = np.interp(np.arange(length), np.linspace(0, length - 1, len(scores)), scores)
+        dense = np.interp(np.arange(length), frame_positions(length, len(scores)), scores)
     if temperature != 1.0:
         dense = dense / temperature
     e = np.exp(dense - dense.max())

@@ -114,6 +114,7 @@ PRESET_DOCS: dict[str, str] = {
 METHOD_SECTIONS: dict[str, tuple[str, ...]] = {
     "core": ("core", "frm", "rrm", "teacher"),
     "frm": ("core", "frm", "rrm", "teacher"),
+    "frm-fused": ("core", "frm", "rrm", "teacher"),
     "rrm": ("rrm", "teacher"),
     "rrm-no-imp": ("rrm", "teacher"),
     "clip-score": ("clip_score",),

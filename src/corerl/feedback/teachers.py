@@ -65,7 +65,7 @@ class SimulatedVLM:
         seed: Seed of its perception noise.
         task: Task name (its visible state).
         frames_per_clip: Frames shown per clip (3 as in CoRe's prompt; 1 for image-level queries).
-        level: ``video`` or ``image`` (only names the source).
+        level: ``video`` or ``image`` (the image level's own noise and threshold multipliers, and its name).
     """
 
     offline = True
@@ -80,6 +80,9 @@ class SimulatedVLM:
         self.frames = frames_per_clip or config.frames_per_clip
         self.seed = int(seed)
         self.view = visible_state(task)
+        image = level == "image"
+        self.noise_scale = config.noise_scale * (config.image_noise_scale if image else 1.0)
+        self.threshold_scale = config.threshold_scale * (config.image_threshold_scale if image else 1.0)
 
     def perceive(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Perceived completion in [0, 1] of frames (rows of observations: only their entries in view are read),
@@ -96,7 +99,7 @@ class SimulatedVLM:
         for i in range(len(obs)):
             content = np.round(np.append(shown[i], 0.0), 6).astype(np.float32)  # (the 0: MetaWorld's seeds stay)
             noise[i] = np.random.default_rng([self.seed, zlib.crc32(content.tobytes())]).standard_normal(2)
-        seen = view.completion(quantity + cfg.noise_scale * view.noise * noise[:, 0])
+        seen = view.completion(quantity + self.noise_scale * view.noise * noise[:, 0])
         return seen, np.clip(seen + cfg.score_noise * noise[:, 1], 0.0, 1.0)
 
     def state_dict(self) -> dict:
@@ -115,7 +118,7 @@ class SimulatedVLM:
         if max(first.max(), second.max()) <= cfg.not_started:
             return NO_PREFERENCE
         gap = second[-1] - first[-1]
-        if abs(gap) < cfg.threshold_scale * self.view.threshold or gap == 0:
+        if abs(gap) < self.threshold_scale * self.view.threshold or gap == 0:
             return NO_PREFERENCE
         return PREFER_SECOND if gap > 0 else PREFER_FIRST
 

@@ -3,7 +3,7 @@
 from corerl.errors import ConfigError
 from corerl.methods.base import Method, MethodSetup
 from corerl.methods.clip_score import CLIP_SCORE
-from corerl.methods.core import CORE, FRM, RRM, RRM_NO_IMP
+from corerl.methods.core import CORE, FRM, FRM_FUSED, RRM, RRM_NO_IMP
 from corerl.methods.env_reward import ENV_DENSE, ENV_SPARSE
 from corerl.methods.erl_vlm import ERL_VLM
 from corerl.methods.eureka import EUREKA
@@ -16,6 +16,7 @@ _METHODS: dict[str, Method] = {
     for m in (
         CORE,
         FRM,
+        FRM_FUSED,
         RRM,
         RRM_NO_IMP,
         CLIP_SCORE,

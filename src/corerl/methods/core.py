@@ -35,6 +35,13 @@ def _frm(setup):
     return [formal, _residual(setup, train=False, first_query=warmup_end(setup.config))]
 
 
+def _frm_fused(setup):
+    from corerl.modules import RewardFusion
+    from corerl.modules.fusion import warmup_end
+
+    return _frm(setup) + [RewardFusion(setup.context("fusion", setup.config.core), warmup_end(setup.config), False)]
+
+
 def _rrm(kl_weight):
     def build(setup):
         return [_residual(setup, kl_weight=kl_weight)]  # clipped at rrm.clip (1: no clip) like CoRe's residual
@@ -59,6 +66,16 @@ FRM = Method(
     reward_weights={"formal": 1.0},
     needs_frames=True,
     build=_frm,
+)
+
+FRM_FUSED = Method(
+    name="frm-fused",
+    paper_row="FRM (CoRe's fusion)",
+    description="formal reward only on CoRe's schedule: weight 1 in the warm-up, 1 - alpha after it, the critic "
+    "reset at the switch (CoRe with its residual reward removed: tells the residual's effect from the switch's)",
+    reward_weights={"formal": 1.0},
+    needs_frames=True,
+    build=_frm_fused,
 )
 
 RRM = Method(

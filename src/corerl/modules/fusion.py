@@ -26,19 +26,23 @@ class RewardFusion(RewardModule):
     Args:
         ctx: The module's context (``ctx.config`` is a ``CoreConfig``).
         switch: The step the warm-up ends (:func:`warmup_end`; None: the final weights from the start).
+        residual: Whether the method has a residual reward (False: ``frm-fused``, the formal reward alone on the
+            same weights and reset, as CoRe with its residual reward removed).
     """
 
     name = "fusion"
 
-    def __init__(self, ctx: RunContext, switch: int | None) -> None:
-        self.ctx, self.cfg, self.switch = ctx, ctx.config, switch
+    def __init__(self, ctx: RunContext, switch: int | None, residual: bool = True) -> None:
+        self.ctx, self.cfg, self.switch, self.residual = ctx, ctx.config, switch, residual
         self.switched = False
 
     def weights(self) -> dict[str, float]:
         """The weights after the warm-up: (1 - alpha, alpha) for ``scale``, (1, 1) for ``clip``."""
         if self.cfg.fusion == "scale":
-            return {"formal": 1.0 - self.cfg.alpha, "residual": self.cfg.alpha}
-        return {"formal": 1.0, "residual": 1.0}
+            weights = {"formal": 1.0 - self.cfg.alpha, "residual": self.cfg.alpha}
+        else:
+            weights = {"formal": 1.0, "residual": 1.0}
+        return weights if self.residual else {"formal": weights["formal"]}
 
     def schedule(self) -> list[Event]:
         """The starting weights before training; the switch when the warm-up ends (if there is one)."""
@@ -46,14 +50,15 @@ class RewardFusion(RewardModule):
 
     def on_event(self, event: Event) -> dict[str, float]:
         if isinstance(event, BeforeTraining):  # the formal reward alone until the switch
-            self.ctx.set_reward_weights({"formal": 1.0, "residual": 0.0} if self.switch else self.weights())
+            start = {"formal": 1.0, "residual": 0.0} if self.residual else {"formal": 1.0}
+            self.ctx.set_reward_weights(start if self.switch else self.weights())
             return {}
         weights = self.weights()
         self.ctx.set_reward_weights(weights)
         if self.cfg.reset_update > 0:
             self.ctx.request_critic_reset(self.cfg.reset_update)
         self.switched = True
-        return {"formal_weight": weights["formal"], "residual_weight": weights["residual"]}
+        return {f"{name}_weight": weight for name, weight in weights.items()}
 
     def state_dict(self) -> dict:
         return {"switched": self.switched}
