@@ -16,9 +16,9 @@ _METHODS: dict[str, Method] = {
     for m in (
         CORE,
         FRM,
-        FRM_FUSED,
         RRM,
         RRM_NO_IMP,
+        FRM_FUSED,
         CLIP_SCORE,
         EUREKA,
         TEXT2REWARD,
