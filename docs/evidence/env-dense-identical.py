@@ -1,6 +1,6 @@
 """Do two corerl source trees train `env-dense` identically? The check behind reusing the depth sweep's `env-dense`
-trials (code c4501a8) as the ablation sweep's (code 414169d): both trees train the same short run in fresh
-processes, then every logged metric but the clocks and every value of the final checkpoint (networks, optimiser
+trials (code c4501a8) as the ablation sweep's (code 1645942; first 414169d): both trees train the same short run
+in fresh processes, then every logged metric but the clocks and every value of the final checkpoint (networks, optimiser
 state, replay buffer, random-generator and simulator states, counters; not its clocks, provenance or config, which
 the sweep compares itself) are compared for equality, bit for bit.
 
