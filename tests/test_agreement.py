@@ -135,3 +135,13 @@ def test_the_teacher_follows_the_runs_config(tmp_path):
     result = agreement(folder, "scripted")  # returns differ by less than 10 x margin: "no preference" throughout
     assert result["confusion"] == [[0, 1, 0], [0, 1, 0], [0, 1, 0]]
     assert result["kappa"] == 0.0 and result["agreement_pct"] == pytest.approx(100 / 3)
+
+
+def test_an_rl_vlm_f_run_is_compared_with_the_image_level_stand_in(tmp_path):
+    from corerl.config import TrainConfig, to_json
+
+    for method, level in (("rl-vlm-f", "image"), ("core", "video")):
+        folder = tmp_path / method
+        _store(folder, {0: F, 1: S, 2: N}, "human")
+        (folder / "config.json").write_text(to_json(TrainConfig(method=method, task="metaworld/drawer-open")))
+        assert agreement(folder, "simulated")["source_b"] == f"simulated-vlm-{level}"

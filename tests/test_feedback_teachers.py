@@ -35,7 +35,6 @@ def test_importance_weights_put_each_score_on_the_step_that_was_shown():
     # a 20-step clip shows steps 0, 10 and 19 (linspace 0, 9.5, 19 rounded): score 0.5 belongs to step 10 exactly
     w = importance_weights([0.0, 0.5, 1.0], 20)
     dense = np.concatenate([np.arange(11) * 0.05, 0.5 + np.arange(1, 10) * (0.5 / 9)])
-    assert dense[10] == 0.5 and dense[9] == pytest.approx(0.45) and dense[19] == pytest.approx(1.0)
     assert w == pytest.approx(np.exp(dense) / np.exp(dense).sum(), rel=1e-12)
 
 

@@ -351,7 +351,8 @@ def test_a_setting_added_since_a_trial_started_takes_its_default(tmp_path):
     grid = Grid(("metaworld/drawer-open",), ("env-dense",), (0,), "smoke")
     (trial,) = plan_sweep(grid, tmp_path, Resources("local"))
     stored = json.loads(to_json(trial.config))
-    del stored["scene"]["disturbance"], stored["sac"]["update"]  # a run folder written before both settings existed
+    del stored["scene"]["disturbance"], stored["sac"]["update"]  # a run folder written before these settings existed
+    del stored["teacher"]["image_noise_scale"], stored["teacher"]["image_threshold_scale"]
     (tmp_path / trial.name).mkdir()
     (tmp_path / trial.name / "config.json").write_text(json.dumps(stored))
     plan_sweep(grid, tmp_path, Resources("local"))  # the same sweep: accepted
@@ -360,6 +361,20 @@ def test_a_setting_added_since_a_trial_started_takes_its_default(tmp_path):
     config = load_run_config(tmp_path / trial.name)  # what a resumed trial runs with
     assert config.scene.disturbance is False and config.sac.update == "autograd"  # the only update path back then
     assert trial.config.sac.update == "fused"
+    assert config.teacher.image_noise_scale == 1.0 and trial.config.teacher.image_noise_scale == 2.0  # the 0.1 level
+    # a setting of a section the method never reads (env-dense: no teacher) does not stop the trial continuing ...
+    stored["teacher"]["noise_scale"] = 3.0
+    (tmp_path / trial.name / "config.json").write_text(json.dumps(stored))
+    plan_sweep(grid, tmp_path, Resources("local"))
+    # ... one that it reads does
+    core = Grid(("metaworld/drawer-open",), ("core",), (0,), "smoke")
+    (trial,) = plan_sweep(core, tmp_path / "core", Resources("local"))
+    stored = json.loads(to_json(trial.config))
+    stored["teacher"]["noise_scale"] = 3.0
+    (tmp_path / "core" / trial.name).mkdir(parents=True)
+    (tmp_path / "core" / trial.name / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match="--teacher.noise-scale differ"):
+        plan_sweep(core, tmp_path / "core", Resources("local"))
 
 
 def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_path, capsys):

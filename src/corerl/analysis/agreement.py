@@ -75,15 +75,19 @@ def _sources(items: list[tuple[SegmentPair, Preference]]) -> list[str]:
 def _teacher_labels(
     run_dir: Path, against: str, task: str | None, pairs: list[SegmentPair]
 ) -> tuple[str, list[Preference | None]]:
-    """The offline teacher ``against``, built from the run's teacher config, labelling ``pairs``."""
+    """The offline teacher ``against``, built from the run's teacher config, labelling ``pairs`` (at image level,
+    one frame per image, for an ``rl-vlm-f`` run, as its own labeler)."""
     from corerl.config import TeacherConfig
+    from corerl.feedback.baseline_teachers import image_teacher
     from corerl.feedback.teachers import make_teacher
 
+    build = make_teacher
     if (run_dir / "config.json").exists():
         from corerl.trainer import load_run_config
 
         config = load_run_config(run_dir)
         teacher_config, seed, task = config.teacher, config.seed, task or config.task
+        build = image_teacher if config.method == "rl-vlm-f" else make_teacher
     else:
         teacher_config, seed = TeacherConfig(), 0
     if against == "simulated":
@@ -95,9 +99,7 @@ def _teacher_labels(
             )
         if task not in task_names():
             raise ConfigError(f"unknown task {task!r}; valid tasks: {', '.join(task_names())}")
-    teacher = make_teacher(
-        dataclasses.replace(teacher_config, teacher=against), seed + TEACHER_SEED_OFFSET, task_name=task
-    )
+    teacher = build(dataclasses.replace(teacher_config, teacher=against), seed + TEACHER_SEED_OFFSET, task_name=task)
     return teacher.name, teacher.label(pairs)
 
 

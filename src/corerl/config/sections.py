@@ -184,8 +184,8 @@ class TeacherConfig:
     clips it tells apart (below it: no preference)."""
     image_noise_scale: NonNegative = 2.0
     """Simulated VLM at image level (RL-VLM-F's queries, one still frame per image): multiplies the perception
-    noise again, on top of noise_scale (a still frame shows no motion; calibrated once so that the image level's
-    teacher-stats mix lands near the paper's Fig. 5 image level: docs/evidence/teacher-image-calibration.py)."""
+    noise again, on top of noise_scale (a still frame shows no motion; calibrated once, on teacher-stats' rollouts,
+    so that its mix lands near the paper's Fig. 5 image level: docs/evidence/teacher-image-calibration.py)."""
     image_threshold_scale: NonNegative = 3.5
     """Simulated VLM at image level: multiplies the perceptual threshold again, on top of threshold_scale
     (calibrated with image_noise_scale)."""

@@ -177,9 +177,14 @@ def to_json(config: Any) -> str:
     return json.dumps(dataclasses.asdict(config), indent=2, sort_keys=True)
 
 
-LEGACY_DEFAULTS = {("sac", "update"): "autograd"}
+LEGACY_DEFAULTS = {
+    ("sac", "update"): "autograd",
+    ("teacher", "image_noise_scale"): 1.0,
+    ("teacher", "image_threshold_scale"): 1.0,
+}
 """What a stored config that predates a setting ran with, where that differs from today's default: before
-``sac.update`` existed, every run took the autograd update."""
+``sac.update`` existed, every run took the autograd update; before the image level's multipliers, the image-level
+simulated VLM had the video level's noise and threshold."""
 
 
 def _before_0_2(data: dict[str, Any]) -> dict[str, Any]:

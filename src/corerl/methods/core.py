@@ -24,11 +24,12 @@ def _core(setup):
     ]
 
 
-def _frm(setup):
+def _frm(setup, clip=None):
     from corerl.modules import FormalRewardModule
     from corerl.modules.fusion import warmup_end
 
-    formal = FormalRewardModule(setup.context("formal", setup.config.frm), refinements=setup.config.frm.searches - 1)
+    cfg = setup.config
+    formal = FormalRewardModule(setup.context("formal", cfg.frm), clip=clip, refinements=cfg.frm.searches - 1)
     if formal.refinements <= 0:
         return [formal]
     # labels for F_p only, on CoRe's query schedule; no residual reward
@@ -39,7 +40,9 @@ def _frm_fused(setup):
     from corerl.modules import RewardFusion
     from corerl.modules.fusion import warmup_end
 
-    return _frm(setup) + [RewardFusion(setup.context("fusion", setup.config.core), warmup_end(setup.config), False)]
+    cfg = setup.config
+    clip = cfg.core.term_clip if cfg.core.fusion == "clip" else None  # as core's formal reward
+    return _frm(setup, clip) + [RewardFusion(setup.context("fusion", cfg.core), warmup_end(cfg), False)]
 
 
 def _rrm(kl_weight):

@@ -177,15 +177,26 @@ def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
     return diffs
 
 
+def _read_by(path: str, method: str) -> bool:
+    """Whether the dotted setting ``path`` can change what ``method`` learns: a top-level setting, or one of a
+    section that every method reads (``sac``, ``scene``) or that this one does (``corerl.config.METHOD_SECTIONS``)."""
+    from corerl.config import METHOD_SECTIONS
+
+    section, _, rest = path.partition(".")
+    return not rest or section in ("sac", "scene", *METHOD_SECTIONS.get(method, ()))
+
+
 def check_existing(trial: Trial, run_dir: Path) -> None:
-    """ConfigError unless ``run_dir`` is empty or holds a run of exactly ``trial``'s config (a rerun continues it)."""
+    """ConfigError unless ``run_dir`` is empty or holds a run of ``trial``'s config (a rerun continues it, with its
+    own stored config): equal in every setting the method reads, but those of :data:`SAME_LEARNING`."""
     path = run_dir / "config.json"
     if not path.exists():
         return
     # read as a run is resumed: a setting added to corerl since the run started takes its default
     stored = json.loads(to_json(from_dict(json.loads(path.read_text()))))
     wanted = json.loads(to_json(trial.config))
-    diffs = [d for d in config_differences(stored, wanted) if d not in SAME_LEARNING]
+    method = trial.config.method
+    diffs = [d for d in config_differences(stored, wanted) if d not in SAME_LEARNING and _read_by(d, method)]
     if diffs:
         shown = ", ".join(f"{flag(d)}" for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
         raise ConfigError(
