@@ -18,12 +18,9 @@ from dataclasses import replace
 import numpy as np
 
 from corerl.analysis.labels import label_stats
+from corerl.analysis.standalone import label_rollout_pairs
 from corerl.config import TeacherConfig
 from corerl.feedback.teachers import PAPER_RATES, SimulatedVLM
-from corerl.interface import BufferView
-from corerl.rollouts import collect
-from corerl.segments import UniformSampler
-from corerl.truth import GroundTruth
 
 TASKS = ("soccer", "sweep-into", "drawer-open", "button-press", "dial-turn", "hammer", "peg-insert")
 NOISE = (1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5)
@@ -36,13 +33,10 @@ parser.add_argument("--episodes", type=int, default=20)
 parser.add_argument("--segment", type=int, default=1)
 args = parser.parse_args()
 
-pairs = {}
+pairs = {}  # teacher-stats' pairs (its rollouts and sampling); the video-level labels it also returns go unused
 for task in TASKS:
     name = f"metaworld/{task}"
-    buffer = collect(name, args.episodes, args.seed)
-    truth = GroundTruth(buffer)
-    sampled = UniformSampler(args.segment, np.random.default_rng(args.seed + 1)).sample(BufferView(buffer), args.pairs)
-    pairs[name] = [truth.pair(p) for p in sampled]
+    pairs[name] = label_rollout_pairs(name, TeacherConfig(), args.pairs, args.episodes, args.segment, args.seed)[2]
 
 
 def mix(noise: float, threshold: float) -> tuple[np.ndarray, dict]:

@@ -10,12 +10,17 @@ def _residual(setup, **kwargs):
     return ResidualRewardModule(setup.context("residual", setup.config.rrm), setup.teacher("video"), images, **kwargs)
 
 
+def _term_clip(cfg):
+    """CoRe's clip of each reward: ``core.term_clip`` when the fusion is ``clip``, else None (frm.clip, rrm.clip)."""
+    return cfg.core.term_clip if cfg.core.fusion == "clip" else None
+
+
 def _core(setup):
     from corerl.modules import FormalRewardModule, RewardFusion
     from corerl.modules.fusion import warmup_end
 
     cfg = setup.config
-    clip = cfg.core.term_clip if cfg.core.fusion == "clip" else None  # None: frm.clip and rrm.clip
+    clip = _term_clip(cfg)
     switch = warmup_end(cfg)
     return [
         FormalRewardModule(setup.context("formal", cfg.frm), clip=clip),
@@ -41,8 +46,7 @@ def _frm_fused(setup):
     from corerl.modules.fusion import warmup_end
 
     cfg = setup.config
-    clip = cfg.core.term_clip if cfg.core.fusion == "clip" else None  # as core's formal reward
-    return _frm(setup, clip) + [RewardFusion(setup.context("fusion", cfg.core), warmup_end(cfg), False)]
+    return _frm(setup, _term_clip(cfg)) + [RewardFusion(setup.context("fusion", cfg.core), warmup_end(cfg), False)]
 
 
 def _rrm(kl_weight):
