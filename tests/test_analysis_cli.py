@@ -35,6 +35,26 @@ def test_teacher_stats_prints_the_shares_of_the_labels_it_got(capsys, monkeypatc
     assert shares == _shares(pairs, labels)
 
 
+
+def test_teacher_stats_at_image_level_asks_rl_vlm_fs_labeler_one_frame_per_segment(capsys, monkeypatch):
+    from corerl.analysis import standalone
+    from corerl.config import TeacherConfig
+    from corerl.feedback.teachers import SimulatedVLM
+
+    real, seen = standalone.label_rollout_pairs, []
+    monkeypatch.setattr(standalone, "label_rollout_pairs", lambda *a, **kw: seen.append(real(*a, **kw)) or seen[-1])
+    argv = ["teacher-stats", "--task", "metaworld/drawer-open", "--pairs", "200", "--episodes", "4"]
+    assert main([*argv, "--level", "image"]) == 0
+    out = capsys.readouterr().out
+    ((_, teacher, pairs, labels),) = seen
+    assert teacher.name == "simulated-vlm-image" and "image level, 1-step segments" in out
+    assert {len(p.first.obs) for p in pairs} == {1}
+    assert "paper (Fig. 5, image level" in out and "41.6 %" in out
+    video = SimulatedVLM(TeacherConfig(), 0, "metaworld/drawer-open", 1).label(pairs)
+    assert [lab.y for lab in labels] != [lab.y for lab in video]  # the image level's own noise and threshold
+    assert _shares(pairs, labels)[2] > _shares(pairs, video)[2]  # a still frame hides small gaps
+    assert [float(x) for x in re.findall(r"(\d+\.\d) %", out)[:3]] == _shares(pairs, labels)
+
 def test_frm_prints_every_search(capsys):
     argv = ["frm", "--task", "metaworld/sweep-into", "--labels", "60", "--iterations", "2", "--episodes", "3"]
     assert main(argv) == 0

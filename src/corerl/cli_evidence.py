@@ -138,6 +138,7 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
 def cmd_teacher_stats(args: argparse.Namespace) -> None:
     from corerl.analysis.labels import label_stats
     from corerl.analysis.standalone import label_rollout_pairs
+    from corerl.feedback.teachers import PAPER_RATES
     from corerl.tasks import task_spec
 
     spec = task_spec(args.task)
@@ -146,17 +147,27 @@ def cmd_teacher_stats(args: argparse.Namespace) -> None:
     out = args.out
     if out is None and config.teacher == "human":
         out = Path("runs") / f"teacher-stats_{args.task.replace('/', '-')}_human_s{args.seed}"
+    segment = args.segment or (20 if args.level == "video" else 1)
     _, teacher, pairs, labels = label_rollout_pairs(
-        args.task, config, args.pairs, args.episodes, args.segment, args.seed, out=out, batch=args.batch, human=human
-    )
+        args.task, config, args.pairs, args.episodes, segment, args.seed, out=out, batch=args.batch, human=human,
+        level=args.level,
+    )  # fmt: skip
     stats = label_stats(pairs, labels)
     offline = " (offline stand-in)" if teacher.offline else ""
-    print(f"{spec.name}  teacher {teacher.name}{offline}  pairs {stats['pairs']}  failed {stats['failed']}")
+    print(
+        f"{spec.name}  teacher {teacher.name}{offline}  {args.level} level, {segment}-step segments  "
+        f"pairs {stats['pairs']}  failed {stats['failed']}"
+    )
     print(
         f"correct {stats['correct_pct']:.1f} %  incorrect {stats['incorrect_pct']:.1f} %  "
         f"no preference {stats['no_preference_pct']:.1f} %  score Spearman rho {stats['score_spearman']:.3f}"
     )
-    print("paper (Fig. 5, video level, real VLM): correct 51.5 %  incorrect 15.0 %  no preference 33.5 %  rho 0.48")
+    paper = PAPER_RATES[args.level]
+    rho = "  rho 0.48" if args.level == "video" else ""
+    print(
+        f"paper (Fig. 5, {args.level} level, real VLM): correct {paper[0]} %  incorrect {paper[1]} %  "
+        f"no preference {paper[2]} %{rho}"
+    )
 
 
 def cmd_reward_quality(args: argparse.Namespace) -> None:

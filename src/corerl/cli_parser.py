@@ -233,7 +233,16 @@ def build_parser(
         usage=_ANALYSIS_USAGE,
     )
     _rollout_flags(stats, pairs=1000)
-    stats.add_argument("--segment", type=int_at_least(1), default=20, help="segment length")
+    stats.add_argument(
+        "--level",
+        choices=("video", "image"),
+        default="video",
+        help="video: CoRe's labeler, shown each segment as a clip; image: RL-VLM-F's, shown one frame per segment "
+        "(default: video)",
+    )
+    stats.add_argument(
+        "--segment", type=int_at_least(1), default=None, help="segment length (default: 20 at video level, 1 at image)"
+    )
     stats.add_argument("--batch", type=int_at_least(1), default=20, help="pairs per query session")
     add_section(stats, HumanConfig(), "human.", (HumanConfig.__doc__ or "") + " Default --out with it: runs/.")
     frm = add_command(

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from corerl.config import FormalConfig, HumanConfig, ResidualConfig, TeacherConfig
+from corerl.errors import ConfigError
+from corerl.feedback.baseline_teachers import image_teacher
 from corerl.feedback.teachers import make_teacher
 from corerl.interface import BufferView
 from corerl.preferences import PreferenceStore
@@ -34,18 +36,25 @@ def label_rollout_pairs(
     out: Path | None = None,
     batch: int = 20,
     human: HumanConfig | None = None,
+    level: str = "video",
 ):
     """Rollouts, ``pairs`` uniformly sampled segment pairs and the teacher's answer to each (None = failed).
 
     Returns ``(buffer, teacher, pairs, labels)``; the pairs are asked ``batch`` at a time, like query sessions
-    (``human``: the labeling page's settings for ``--teacher human``). With ``out``, the answered pairs are also
-    stored in ``out/preferences.sqlite`` (what ``corerl agreement`` compares).
+    (``human``: the labeling page's settings for ``--teacher human``). ``level`` ``image`` asks RL-VLM-F's labeler
+    (one frame per image) instead of CoRe's video-level one. With ``out``, the answered pairs are also stored in
+    ``out/preferences.sqlite`` (what ``corerl agreement`` compares).
     """
+    if level not in ("video", "image"):
+        raise ConfigError(f"unknown query level {level!r}; valid levels: video, image")
     renders = teacher_config.teacher in ("vlm", "human")
     buffer = collect(task, episodes, seed, frame_size=frame_size, sim_states=renders)
     truth = GroundTruth(buffer)
     instance = make_task(task, seed) if renders else None
-    teacher = make_teacher(teacher_config, seed, instance, out, task_name=task, human=human)
+    if level == "image":
+        teacher = image_teacher(teacher_config, seed, instance, out, task_name=task, human=human)
+    else:
+        teacher = make_teacher(teacher_config, seed, instance, out, task_name=task, human=human)
     teacher = with_truth(teacher, truth)
     sampled = UniformSampler(segment, np.random.default_rng(seed + 1)).sample(BufferView(buffer), pairs)
     sampled = [truth.pair(p) for p in sampled]  # the analyses compare answers with true progress
