@@ -35,7 +35,6 @@ def test_teacher_stats_prints_the_shares_of_the_labels_it_got(capsys, monkeypatc
     assert shares == _shares(pairs, labels)
 
 
-
 def test_teacher_stats_at_image_level_asks_rl_vlm_fs_labeler_one_frame_per_segment(capsys, monkeypatch):
     from corerl.analysis import standalone
     from corerl.config import TeacherConfig
@@ -54,6 +53,7 @@ def test_teacher_stats_at_image_level_asks_rl_vlm_fs_labeler_one_frame_per_segme
     assert [lab.y for lab in labels] != [lab.y for lab in video]  # the image level's own noise and threshold
     assert _shares(pairs, labels)[2] > _shares(pairs, video)[2]  # a still frame hides small gaps
     assert [float(x) for x in re.findall(r"(\d+\.\d) %", out)[:3]] == _shares(pairs, labels)
+
 
 def test_frm_prints_every_search(capsys):
     argv = ["frm", "--task", "metaworld/sweep-into", "--labels", "60", "--iterations", "2", "--episodes", "3"]
