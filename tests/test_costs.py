@@ -49,8 +49,21 @@ def test_fc_table_bolds_the_first_of_the_highest_scores_and_says_whether_a_refin
     assert rows[0][3] == "**0** / 0" and rows[0][5] == "yes"  # all tied: the first proposed, later replaced
     assert rows[1][3] == "10 / **30** / 30 / 0" and rows[1][5] == "no" and rows[1][6] == "0.610"
     assert rows[1][4] == "40,000"
+    assert [r[7] for r in rows] == ["`e`", "`b`"]
     assert "mean training-episode success" in "\n".join(lines)
     assert fc_table([dense]) == []
+
+
+def test_fc_table_says_whether_the_methods_searching_one_task_and_seed_chose_the_same_program():
+    scores = {"p": 0.2, "q": 0.5}
+    core, frm = Group("metaworld/drawer-open", "CoRe", ""), Group("metaworld/drawer-open", "FRM", "")
+    core.runs += [_run(0, 1.0, fc_scores=scores), _run(1, 1.0, fc_scores=scores)]
+    frm.runs += [_run(0, 1.0, fc_scores=scores), _run(1, 1.0, fc_scores={"p": 0.6, "q": 0.5})]
+    text = "\n".join(fc_table([core, frm]))
+    assert "(1 of 2): drawer-open s1: CoRe `q`, FRM `p`." in text
+    frm.runs[1] = _run(1, 1.0, fc_scores=scores)
+    assert "every method for each of the 2 task-and-seed cells" in "\n".join(fc_table([core, frm]))
+    assert "same task and seed" not in "\n".join(fc_table([core]))  # one method: nothing to compare
 
 
 def test_wall_split_table_gives_mean_seconds_per_part_and_hours_over_the_dense_rows_on_shared_tasks():

@@ -25,9 +25,10 @@ WALL_PARTS = (
 
 def fc_table(groups) -> list[str]:
     """Markdown lines: per run with an F_c search, each candidate's task-completion score in the order proposed (a
-    rejected program has none), the chosen one (the highest, ties to the first proposed), the search's env steps, and
-    whether a later preference search replaced it; no lines when no run searched."""
-    lines = []
+    rejected program has none), the chosen one (the highest, ties to the first proposed) and its id, the search's env
+    steps, whether a later preference search replaced it; then whether the runs of one task and seed (several
+    methods, e.g. CoRe and its formal-only ablation) chose the same program. No lines when no run searched."""
+    lines, chosen_by = [], {}
     for g in groups:
         for run in sorted(g.runs, key=lambda r: r["summary"].get("seed", 0)):
             s = run["summary"]
@@ -39,9 +40,12 @@ def fc_table(groups) -> list[str]:
             shown = " / ".join(f"**{100 * v:.0f}**" if i == chosen else f"{100 * v:.0f}" for i, v in enumerate(values))
             replaced = "-" if s.get("formal_best") is None else ("yes" if s["formal_best"] != ids[chosen] else "no")
             fp = s.get("formal_best_fp")
+            seed = s.get("seed", "-")
+            chosen_by.setdefault((g.task, seed), []).append((g.row, ids[chosen]))
             lines.append(
-                f"| {g.row} | {g.task.split('/')[-1]} | {s.get('seed', '-')} | {shown} | "
-                f"{int(s.get('fc_env_steps') or 0):,} | {replaced} | {'-' if fp is None else f'{fp:.3f}'} |"
+                f"| {g.row} | {g.task.split('/')[-1]} | {seed} | {shown} | "
+                f"{int(s.get('fc_env_steps') or 0):,} | {replaced} | {'-' if fp is None else f'{fp:.3f}'} | "
+                f"`{ids[chosen]}` |"
             )
     if not lines:
         return []
@@ -52,13 +56,32 @@ def fc_table(groups) -> list[str]:
         "",
         f"**F_c: the candidates scored by task completion** (CoRe: the initial search; Eureka, Text2Reward: every "
         f"search) (score: {named}, %, in the order proposed, the chosen one in bold: the "
-        "highest, ties to the first; whether a preference search replaced it by the run's end, and the final "
-        "program's F_p)",
+        "highest, ties to the first; whether a preference search replaced it by the run's end, the final "
+        "program's F_p, and the chosen program's id)",
         "",
-        "| method | task | seed | candidates' scores % | F_c env steps | replaced later | final F_p |",
-        "|---|---|---|---|---|---|---|",
+        "| method | task | seed | candidates' scores % | F_c env steps | replaced later | final F_p | chosen |",
+        "|---|---|---|---|---|---|---|---|",
         *lines,
+        *_same_choice(chosen_by),
     ]
+
+
+def _same_choice(chosen_by: dict) -> list[str]:
+    """A line on whether the F_c searches of one task and seed, run by several methods, chose the same program (the
+    same proposer and seed propose the same candidates; a sandbox time limit hit on a loaded machine can split
+    them)."""
+    shared = {key: runs for key, runs in chosen_by.items() if len(runs) > 1}
+    if not shared:
+        return []
+    split = {key: runs for key, runs in shared.items() if len({pid for _, pid in runs}) > 1}
+    if not split:
+        return ["", f"The same program was chosen by every method for each of the {len(shared)} task-and-seed cells "
+                "that several methods searched."]  # fmt: skip
+    cells = "; ".join(
+        f"{task.split('/')[-1]} s{seed}: " + ", ".join(f"{row} `{pid}`" for row, pid in runs)
+        for (task, seed), runs in split.items()
+    )
+    return ["", f"**Different programs chosen for the same task and seed** ({len(split)} of {len(shared)}): {cells}."]
 
 
 def wall_split_table(groups) -> list[str]:
