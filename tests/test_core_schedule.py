@@ -300,3 +300,23 @@ def test_a_config_written_by_0_1_reads_as_it_ran(changes, candidate_steps, fract
     for method in ("rrm", "rrm-no-imp"):  # the residual-only ablations did not clip then
         assert from_dict(_written_by_0_1(method=method)).rrm.clip == 1.0
     assert from_dict(_written_by_0_1(method="frm")).rrm.clip == 0.5
+
+
+def test_frm_fused_with_refinements_asks_labels_on_cores_schedule_and_trains_half_the_formal_reward(tmp_path):
+    """With refinements on, frm-fused still trains no residual: labels are asked from the switch on (for F_p only),
+    the preference searches run every frm.update_every steps, and after the switch every update trains 0.5 x the
+    stored formal column, whatever program a search installed."""
+    config = _core(tmp_path, method="frm-fused", teacher={"teacher": "scripted"})
+    assert (config.steps, config.frm.searches, config.frm.update_every) == (1_000, 3, 500)
+    trainer = Trainer(config, tmp_path / "run")
+    seen = _Recorder(trainer)
+    summary = trainer.run()
+    switch = RANDOM + WARMUP
+    assert seen.queries == [switch, switch + 250, switch + 500]  # 4 pairs each, max_feedback 12
+    assert [r[0] for r in seen.resets] == [switch] and summary["formal_searches"] == 3
+    assert "residual" not in trainer.buffer.reward_names
+    formal = trainer.buffer.reward_index("formal")
+    after = [(reward, rows) for step, reward, rows in seen.updates if step > switch]
+    assert after and all(torch.allclose(r, 0.5 * rows[:, formal], atol=1e-6) for r, rows in after)
+    before = [(reward, rows) for step, reward, rows in seen.updates if step < switch]
+    assert all(torch.equal(r, rows[:, formal]) for r, rows in before)
