@@ -185,10 +185,8 @@ def cmd_reward_quality(args: argparse.Namespace) -> None:
         each = ", ".join(
             f"s{s} {'-' if np.isnan(v) else f'{v:.2f}'}" for s, v in zip(r["seeds"], r["rhos"], strict=True)
         )
-        print(
-            f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | "
-            f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f} | {r['n']} | {each} |"
-        )
+        rho = "-" if np.isnan(r["rho_mean"]) else f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f}"
+        print(f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | {rho} | {r['n']} | {each} |")
     print("\npaper (Fig. 6, real VLM, sweep-into): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
     out = args.out or Path(args.run_dirs[0])
     print(f"plot: {plot_reward_quality(rows, out / 'reward_quality.png')}")

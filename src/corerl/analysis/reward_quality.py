@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -122,8 +123,12 @@ def plot_reward_quality(rows: list[dict], path) -> object:
     for axis, task in zip(axes[0], tasks, strict=True):
         for row in (r for r in rows if r["task"] == task):
             curves = np.array(row["curves"])
+            if np.isnan(curves).all():
+                continue  # a reward constant along every trajectory (rho -): nothing to draw
             x = (np.arange(curves.shape[1]) + 0.5) / curves.shape[1]
-            mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0)
+            with warnings.catch_warnings():  # a bin no seed reached is NaN, as it should be
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, std = np.nanmean(curves, 0), np.nanstd(curves, 0)
             label = f"{row['method']} {row['component']} (rho {row['rho_mean']:.2f}, n={row['n']})"
             line = axis.plot(x, mean, label=label)[0]
             if len(curves) > 1:
