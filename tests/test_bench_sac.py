@@ -7,14 +7,20 @@ import pytest
 from corerl import bench_sac
 
 
+class _Calls(list):
+    layers: list[int]
+
+
 @pytest.fixture
 def fake_measure(monkeypatch):
     """Each call returns the next rate of its learner; the calls are recorded in order."""
     rates = {"corerl": [30.0, 40.0, 35.0], "sbx": [25.0, 20.0, 30.0], "sb3": [10.0, 12.0, 11.0]}
-    calls: list[str] = []
+    calls = _Calls()
+    calls_layers: list[int] = []
 
-    def measure(learner, task, steps, threads, precision="float32"):
+    def measure(learner, task, steps, threads, precision="float32", layers=2):
         calls.append(learner)
+        calls_layers.append(layers)
         rate = rates[learner][sum(c == learner for c in calls) - 1]
         return {"steps": 100, "seconds": 100 / rate, "warmup_s": 1.0}
 
@@ -22,6 +28,7 @@ def fake_measure(monkeypatch):
     monkeypatch.setattr(bench_sac, "_missing", lambda learner: None)
     monkeypatch.setattr("corerl.machine.cpu_has_amx", lambda: False)
     monkeypatch.setattr("corerl.machine.cpu_name", lambda: "Test CPU (avx2)")
+    calls.layers = calls_layers
     return calls
 
 
@@ -37,8 +44,14 @@ def test_learners_take_turns_and_rows_report_medians_ranges_and_paired_ratios(fa
     assert corerl["cpu"] == "Test CPU (avx2)" and result["cpu"] == "Test CPU (avx2)"
     assert rows["corerl", "bfloat16"]["updates_per_s"] is None and "AMX" in rows["corerl", "bfloat16"]["note"]
     text = bench_sac.format_sac(result)
-    assert "median of 3 alternating runs per learner, on Test CPU (avx2)" in text
+    assert "median of 3 alternating runs per learner, 3 hidden layers of 256 for every learner, on Test CPU" in text
     assert "30.0-40.0" in text
+    assert set(fake_measure.layers) == {3} and result["hidden_layers"] == 3  # the metaworld preset's, every learner
+
+
+def test_every_learner_gets_the_hidden_layers_asked_for(fake_measure):
+    result = bench_sac.bench_sac(steps=100, threads=(1,), repeats=1, learners=("corerl", "sbx"), hidden_layers=2)
+    assert fake_measure.layers == [2, 2] and result["hidden_layers"] == 2
 
 
 def test_an_unknown_learner_is_refused_before_anything_runs(fake_measure):

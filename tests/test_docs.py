@@ -64,3 +64,15 @@ def test_the_license_and_the_citation():
     )
     assert [m for m in re.findall(r"family-names: (\w+)", cff)] == ["Ni", "Lu", "Cai"]  # the paper's \icmlauthor list
     assert "ICML 2026" in cff and "year: 2026" in cff
+
+
+def test_the_sac_depth_of_each_preset_is_the_one_the_docs_give():
+    """docs/fidelity.md and the depth study: MetaWorld (the default preset) at the authors' 3 hidden layers, the
+    demo's quick budget and the paper's table (SACConfig, rope-water) at 2, cloth at the paper's 3."""
+    depths = {name: preset(name).sac.hidden_layers for name in ("metaworld", "quick", "rope-water", "cloth")}
+    assert depths == {"metaworld": 3, "quick": 2, "rope-water": 2, "cloth": 3}
+    from corerl.config import SACConfig
+
+    assert SACConfig().hidden_layers == 2
+    fidelity = (ROOT / "docs" / "fidelity.md").read_text()
+    assert "| hidden layers | 2; cloth 3 | `hidden_depth` 3" in fidelity and "MW: 3 (the `metaworld` preset" in fidelity

@@ -32,6 +32,7 @@ def _best_success_within_200k(method: str, run_dir, seed: int, start: str = "nea
             "video": False,
             "progress_bar": False,
             "scene": {"start": start},
+            "sac": {"hidden_layers": 2},  # measured before the metaworld preset took 3 (docs/results.md)
         },
     )
     trainer = Trainer(config, run_dir)
@@ -88,7 +89,7 @@ def test_corerl_sac_seed2_learns_drawer_open_as_well_as_sb3_sac(tmp_path):
     pytest.importorskip("stable_baselines3")  # `make test-all` installs the bench extra
     from corerl.bench import bench_learning
 
-    result = bench_learning(steps=200_000, seed=2, out=str(tmp_path / "bench"))
+    result = bench_learning(steps=200_000, seed=2, out=str(tmp_path / "bench"), hidden_layers=2)  # as measured
     ours, theirs = result["corerl"], result["sb3"]
     assert (
         [c["step"] for c in ours["curve"]]

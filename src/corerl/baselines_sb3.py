@@ -10,14 +10,15 @@ from pathlib import Path
 from corerl.tasks.gym_env import gym_env
 
 
-def sb3_sac(env, seed: int, steps: int, random_steps: int = 1000):
-    """SB3 SAC configured like corerl's SAC (2x256, lr 3e-4, batch 512, init alpha 0.1, target every 2)."""
+def sb3_sac(env, seed: int, steps: int, random_steps: int = 1000, hidden_layers: int = 2):
+    """SB3 SAC configured like corerl's SAC (``hidden_layers`` x 256, lr 3e-4, batch 512, init alpha 0.1, target
+    every 2)."""
     from stable_baselines3 import SAC
 
     return SAC(
         "MlpPolicy", env, learning_rate=3e-4, buffer_size=steps, learning_starts=random_steps, batch_size=512,
         tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto_0.1", target_update_interval=2,
-        policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0,
+        policy_kwargs={"net_arch": [256] * hidden_layers}, seed=seed, device="cpu", verbose=0,
     )  # fmt: skip
 
 
@@ -41,12 +42,21 @@ def evaluate(model, env, episodes: int) -> tuple[float, float]:
     return wins / episodes, sum(returns) / episodes
 
 
-def learn(task_name: str, steps: int, seed: int, eval_every: int, episodes: int, out: Path, threads: int = 1):
+def learn(
+    task_name: str,
+    steps: int,
+    seed: int,
+    eval_every: int,
+    episodes: int,
+    out: Path,
+    threads: int = 1,
+    hidden_layers: int = 2,
+):
     """Train SB3 SAC, evaluating every ``eval_every`` steps; appends one JSON line per evaluation to ``out``."""
     import torch
 
     torch.set_num_threads(threads)
-    model = sb3_sac(gym_env(task_name, seed), seed, steps)
+    model = sb3_sac(gym_env(task_name, seed), seed, steps, hidden_layers=hidden_layers)
     from corerl.trainer import EVAL_SEED_OFFSET
 
     eval_env = gym_env(task_name, seed + EVAL_SEED_OFFSET)
@@ -60,8 +70,9 @@ def learn(task_name: str, steps: int, seed: int, eval_every: int, episodes: int,
             f.write(json.dumps(row) + "\n")
 
 
-if __name__ == "__main__":  # python -m corerl.baselines_sb3 TASK STEPS SEED EVAL_EVERY EPISODES OUT [THREADS]
+if __name__ == "__main__":  # python -m corerl.baselines_sb3 TASK STEPS SEED EVAL_EVERY EPISODES OUT [THREADS [LAYERS]]
     import sys
 
     task, n, s, every, episodes, path, *rest = sys.argv[1:]
-    learn(task, int(n), int(s), int(every), int(episodes), Path(path), int(rest[0]) if rest else 1)
+    extra = [int(v) for v in rest]
+    learn(task, int(n), int(s), int(every), int(episodes), Path(path), *extra)

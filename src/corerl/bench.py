@@ -506,16 +506,19 @@ def bench_learning(
     eval_every: int = 10_000,
     episodes: int = 10,
     out: str = "runs/bench-learning",
+    hidden_layers: int | None = None,
 ) -> dict:
     """Did speed cost learning? ``env-dense`` SAC learning curves of corerl and Stable-Baselines3, side by side.
 
-    Same task, seed, steps, paper settings and evaluation (``episodes`` deterministic episodes every ``eval_every``
+    Same task, seed, steps, network (``hidden_layers`` × 256, default the ``metaworld`` preset's), paper settings
+    and evaluation (``episodes`` deterministic episodes every ``eval_every``
     steps on the trainer's evaluation env stream). The two learners run at once in two processes with one torch
     thread each, so each has a core. Writes ``out/corerl/`` (a run folder), ``out/sb3.jsonl``,
     ``out/learning.png`` and ``out/learning.json``.
     """
     from pathlib import Path
 
+    from corerl.config import preset
     from corerl.errors import ConfigError
     from corerl.summary import steps_to_reach
 
@@ -529,12 +532,14 @@ def bench_learning(
     root.mkdir(parents=True, exist_ok=True)
     sb3_log = root / "sb3.jsonl"
     sb3_log.unlink(missing_ok=True)
+    layers = hidden_layers or preset("metaworld").sac.hidden_layers
     ours = [sys.executable, "-m", "corerl", "train", "--task", task, "--method", "env-dense", "--preset", "metaworld"]
+    ours += ["--sac.hidden-layers", str(layers)]
     ours += ["--steps", str(steps), "--seed", str(seed), "--eval-every", str(eval_every)]
     ours += ["--eval-episodes", str(episodes), "--torch-threads", "1", "--no-video", "--no-progress-bar"]
     ours += ["--out", str(root / "corerl")]
     theirs = [sys.executable, "-m", "corerl.baselines_sb3", task, str(steps), str(seed), str(eval_every)]
-    theirs += [str(episodes), str(sb3_log), "1"]
+    theirs += [str(episodes), str(sb3_log), "1", str(layers)]
     start = time.perf_counter()
     procs = [subprocess.Popen(cmd, stdout=subprocess.DEVNULL) for cmd in (ours, theirs)]
     codes = [p.wait() for p in procs]
@@ -548,7 +553,8 @@ def bench_learning(
             (r["step"], r["eval_success"], r["eval_return"]) for r in map(json.loads, sb3_log.read_text().splitlines())
         ],
     }
-    result: dict = {"task": task, "steps": steps, "seed": seed, "eval_episodes": episodes, "wall_s": round(wall, 1)}
+    result: dict = {"task": task, "steps": steps, "seed": seed, "eval_episodes": episodes, "hidden_layers": layers}
+    result["wall_s"] = round(wall, 1)
     for name, curve in curves.items():
         result[name] = {
             "best_success": max(s for _, s, _ in curve),

@@ -128,18 +128,27 @@ def _profile(task: str, steps: int, threads: int, sac: dict | None = None) -> di
     }
 
 
-def bench_profile(task: str = "metaworld/sweep-into", steps: int = 1_000, threads: int = 1) -> dict:
-    """Profile ``steps`` steady-state steps (after the random and warm-up steps) in a fresh pinned process."""
+def bench_profile(
+    task: str = "metaworld/sweep-into", steps: int = 1_000, threads: int = 1, hidden_layers: int | None = None
+) -> dict:
+    """Profile ``steps`` steady-state steps (after the random and warm-up steps) in a fresh pinned process, SAC with
+    ``hidden_layers`` × 256 networks (default: the ``metaworld`` preset's)."""
     from corerl.bench_sac import _run
+    from corerl.config import preset
     from corerl.machine import cpu_name
 
-    return _run(_profile, task, steps, threads) | {"cpu": cpu_name()}
+    layers = hidden_layers or preset("metaworld").sac.hidden_layers
+    return _run(_profile, task, steps, threads, {"hidden_layers": layers}) | {
+        "cpu": cpu_name(),
+        "hidden_layers": layers,
+    }
 
 
 def format_profile(result: dict) -> str:
     """The parts as a table, largest first, with the update's FLOPs and the matmul shares."""
     lines = [
-        f"corerl bench profile: env-dense SAC on {result['task']}, {result['threads']} thread(s), "
+        f"corerl bench profile: env-dense SAC ({result.get('hidden_layers', 2)} hidden layers) on {result['task']}, "
+        f"{result['threads']} thread(s), "
         f"{result['steps']} steady-state steps, {result['ms_per_step']} ms a step ({result['steps_per_s']} steps/s), "
         f"on {result['cpu']}",
         f"matmul rate {result['matmul_gflops']} GFLOP/s (1024 x 256 x 256); one update {result['update_mflop']} MFLOP; "

@@ -56,13 +56,14 @@ def env_dense_trainer(task: str, steps: int, threads: int, folder: str, sac: dic
     return Trainer(apply_overrides(preset("metaworld"), overrides), folder)
 
 
-def _corerl(task: str, steps: int, threads: int, precision: str, update: str) -> dict:
+def _corerl(task: str, steps: int, threads: int, precision: str, update: str, layers: int) -> dict:
     _pin(threads)
     import tempfile
 
     start = RANDOM_STEPS + WARMUP_STEPS
+    sac = {"precision": precision, "update": update, "hidden_layers": layers}
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = env_dense_trainer(task, start + steps, threads, tmp, {"precision": precision, "update": update})
+        trainer = env_dense_trainer(task, start + steps, threads, tmp, sac)
         t0 = time.perf_counter()
         trainer.run(until=start)  # runs on to the end of its episode
         warm, first = time.perf_counter() - t0, trainer.step
@@ -71,7 +72,7 @@ def _corerl(task: str, steps: int, threads: int, precision: str, update: str) ->
         return {"steps": trainer.step - first, "seconds": time.perf_counter() - t1, "warmup_s": warm}
 
 
-def _sb3_family(task: str, steps: int, threads: int, learner: str) -> dict:
+def _sb3_family(task: str, steps: int, threads: int, learner: str, layers: int) -> dict:
     _pin(threads)
     import torch
 
@@ -81,7 +82,7 @@ def _sb3_family(task: str, steps: int, threads: int, learner: str) -> dict:
     settings = dict(
         learning_rate=3e-4, buffer_size=RANDOM_STEPS + WARMUP_STEPS + steps, learning_starts=RANDOM_STEPS,
         batch_size=512, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto_0.1",
-        policy_kwargs={"net_arch": [256, 256]}, seed=0, verbose=0,
+        policy_kwargs={"net_arch": [256] * layers}, seed=0, verbose=0,
     )  # fmt: skip
     if learner == "sb3":
         from stable_baselines3 import SAC
@@ -117,12 +118,12 @@ LEARNERS = ("corerl", "corerl-autograd", "sb3", "sbx")
 """What ``bench sac`` can measure: corerl's fused float32 update, its autograd reference path, SB3 and SBX."""
 
 
-def _measure(learner: str, task: str, steps: int, threads: int, precision: str = "float32") -> dict:
+def _measure(learner: str, task: str, steps: int, threads: int, precision: str = "float32", layers: int = 2) -> dict:
     if learner == "corerl":
-        return _run(_corerl, task, steps, threads, precision, "fused")
+        return _run(_corerl, task, steps, threads, precision, "fused", layers)
     if learner == "corerl-autograd":
-        return _run(_corerl, task, steps, threads, precision, "autograd")
-    return _run(_sb3_family, task, steps, threads, learner)
+        return _run(_corerl, task, steps, threads, precision, "autograd", layers)
+    return _run(_sb3_family, task, steps, threads, learner, layers)
 
 
 def _median(values: list[float]) -> float:
@@ -137,8 +138,10 @@ def bench_sac(
     threads: tuple[int, ...] = (1, 2),
     repeats: int = 3,
     learners: tuple[str, ...] = LEARNERS,
+    hidden_layers: int | None = None,
 ) -> dict:
-    """One row per learner, precision and thread count, each learner measured ``repeats`` times.
+    """One row per learner, precision and thread count, each learner measured ``repeats`` times, every learner with
+    ``hidden_layers`` × 256 networks (default: the ``metaworld`` preset's).
 
     The learners of a thread count take turns (the order rotates from one repeat to the next), each measurement
     in a fresh process, so that a slow minute of a shared machine falls on all of them. A row reports the median
@@ -146,6 +149,7 @@ def bench_sac(
     the ratios within a repeat (learners measured minutes apart), the figure least moved by the machine's drift.
     corerl bfloat16 is a row where the CPU has AMX tiles; a missing optional learner is a row that says so.
     """
+    from corerl.config import preset
     from corerl.machine import cpu_has_amx, cpu_name
 
     unknown = sorted(set(learners) - set(LEARNERS))
@@ -155,6 +159,7 @@ def bench_sac(
     if "corerl" in learners:
         kinds.insert(learners.index("corerl") + 1, ("corerl", "bfloat16"))
     cpu = cpu_name()
+    layers = hidden_layers or preset("metaworld").sac.hidden_layers
     rows: list[dict] = []
     for n in threads:
         runs: dict[tuple[str, str], list[dict]] = {}
@@ -170,7 +175,7 @@ def bench_sac(
             shift = r % max(len(measured), 1)
             for learner, precision in measured[shift:] + measured[:shift]:
                 runs.setdefault((learner, precision), []).append(
-                    _measure(learner, task, steps, n, precision) | {"repeat": r}
+                    _measure(learner, task, steps, n, precision, layers) | {"repeat": r}
                 )
         for kind in kinds:
             learner, precision = kind
@@ -205,6 +210,7 @@ def bench_sac(
         "random_steps": RANDOM_STEPS,
         "warmup_steps": WARMUP_STEPS,
         "repeats": repeats,
+        "hidden_layers": layers,
         "differences": list(DIFFERENCES),
         "rows": rows,
     }
@@ -215,7 +221,8 @@ def format_sac(result: dict) -> str:
     lines = [
         f"corerl bench sac: {result['task']}, env steps with one update each per second, {result['timed_steps']} "
         f"timed steps after {result['random_steps']} random and {result['warmup_steps']} warm-up steps, "
-        f"median of {result.get('repeats', 1)} alternating runs per learner, on {result.get('cpu', 'this CPU')}",
+        f"median of {result.get('repeats', 1)} alternating runs per learner, {result.get('hidden_layers', 2)} "
+        f"hidden layers of 256 for every learner, on {result.get('cpu', 'this CPU')}",
         f"{'learner':15s} {'precision':9s} {'threads':>7s} {'updates/s':>9s} {'range':>11s} {'spread':>6s} "
         f"{'warm-up s':>9s} {'vs SBX':>6s} {'paired':>6s} {'vs SB3':>6s}  note",
     ]

@@ -28,14 +28,16 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
         threads = (args.threads,) if args.threads else (1, 2)
         learners = {"learners": args.learners} if args.learners else {}
-        result = bench_sac(**task, **steps, threads=threads, repeats=args.repeats, **learners)
+        result = bench_sac(
+            **task, **steps, threads=threads, repeats=args.repeats, hidden_layers=args.hidden_layers, **learners
+        )
         result["machine"] = machine_info()
         print(json_rows(result) if args.json else format_sac(result))
         return
     if args.what == "profile":
         from corerl.bench_profile import bench_profile, format_profile
 
-        result = bench_profile(**task, **steps, threads=args.threads or 1)
+        result = bench_profile(**task, **steps, threads=args.threads or 1, hidden_layers=args.hidden_layers)
         print(json.dumps(result, indent=2) if args.json else format_profile(result))
         return
     result = {
@@ -48,7 +50,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
         "layout": lambda: bench.bench_layout(**task, **steps),
         "lockstep": lambda: bench.bench_lockstep(threads=args.threads or 1),
         "learning": lambda: bench.bench_learning(
-            **task, **steps, seed=args.seed, eval_every=args.eval_every, out=args.out
+            **task, **steps, seed=args.seed, eval_every=args.eval_every, out=args.out, hidden_layers=args.hidden_layers
         ),
     }[args.what]()
     result["machine"] = machine_info()

@@ -357,6 +357,12 @@ def build_parser(
         default=None,
         help="sac: comma-separated subset of corerl,corerl-autograd,sb3,sbx (default: all)",
     )
+    bench.add_argument(
+        "--hidden-layers",
+        type=int_at_least(1),
+        default=None,
+        help="sac, profile, learning: SAC's hidden layers of 256, every learner's (default: the metaworld preset's)",
+    )
     bench.add_argument("--seed", type=int_at_least(0), default=0, help="seed of both learners (learning)")
     bench.add_argument(
         "--eval-every", type=int_at_least(1), default=10_000, help="steps between evaluations (learning)"

@@ -93,7 +93,8 @@ class SACConfig:
     """Soft Actor-Critic (paper table "Hyperparameters for policy learning")."""
 
     hidden_layers: Count = 2
-    """Hidden layers of actor and critic MLPs."""
+    """Hidden layers of actor and critic MLPs (the paper's table: 2; the ``metaworld`` preset, the CLI's default,
+    takes its authors' 3, which learned better in corerl's depth study: docs/results.md)."""
     hidden_units: Count = 256
     """Units per hidden layer."""
     lr: Positive = 3e-4
