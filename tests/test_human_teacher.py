@@ -294,7 +294,7 @@ def test_teacher_stats_with_a_person_then_agreement_with_the_simulated_vlm(tmp_p
         given += _answer_over_http(url)
     assert proc.wait() == 0, proc.output
     assert len(given) == 4
-    assert re.search(r"teacher human\s+pairs 4\s+failed 0", proc.output)
+    assert re.search(r"teacher human\s+video level, 20-step segments\s+pairs 4\s+failed 0", proc.output)
     store = PreferenceStore(out / "preferences.sqlite")
     assert len(store) == 4 and {p.source for _, p in store.items()} == {"human"}
 

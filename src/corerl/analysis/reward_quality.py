@@ -103,7 +103,10 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
             curves = [
                 normalised_curve(np.asarray(fn(i), float), test.progress[i], bins) for i in expert_trajectories(test)
             ]
-            row.setdefault("curves", []).append(np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan))
+            with warnings.catch_warnings():  # a bin no trajectory reached stays NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan)
+            row.setdefault("curves", []).append(mean)
     out = []
     for row in rows.values():
         out.append(row | seed_spread(row["rhos"]))

@@ -100,11 +100,10 @@ their public code (RL-VLM-F: 40 per 4000 steps; ERL-VLM: 50 per 5000; PrefVLM: P
 
 
 PRESET_DOCS: dict[str, str] = {
-    "metaworld": "the paper's MetaWorld settings (500k steps) with its authors' 3-layer SAC, which learned better "
-    "in corerl's depth study; the default",
-    "quick": "a 2-core laptop budget of 30k steps (`make demo` runs 15k of them), SAC at the paper's 2 hidden layers: "
-    "formal reward 4 candidates × 1,000 steps, a refinement every 7,500; a formal-only warm-up to step 3,000, then 20 "
-    "preference queries every 2,000; the baselines' query intervals halved",
+    "metaworld": "the paper's MetaWorld settings (500k steps), 3-layer SAC; the default",
+    "quick": "a 2-core laptop budget of 30k steps (`make demo` runs 15k of them): SAC at 2 layers, formal reward 4 "
+    "candidates × 1,000 steps, a refinement every 7,500; a formal-only warm-up to step 3,000, then 20 preference "
+    "queries every 2,000; the baselines' query intervals halved",
     "cloth": "the paper's settings for deformable/fold-cloth: 15k steps, ResNet-18 reward models, 3-step segments",
     "rope-water": "the paper's settings for deformable/straighten-rope and pass-water: 100k steps, ResNet-18 reward "
     "models, 3-step segments",

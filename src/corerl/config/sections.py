@@ -93,8 +93,7 @@ class SACConfig:
     """Soft Actor-Critic (paper table "Hyperparameters for policy learning")."""
 
     hidden_layers: Count = 2
-    """Hidden layers of actor and critic MLPs (the paper's table: 2; the ``metaworld`` preset, the CLI's default,
-    takes its authors' 3, which learned better in corerl's depth study: docs/results.md)."""
+    """Hidden layers of actor and critic MLPs (paper 2, its code 3)."""
     hidden_units: Count = 256
     """Units per hidden layer."""
     lr: Positive = 3e-4
