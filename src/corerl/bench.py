@@ -518,7 +518,7 @@ def bench_learning(
     """
     from pathlib import Path
 
-    from corerl.config import preset
+    from corerl.bench_sac import default_layers
     from corerl.errors import ConfigError
     from corerl.summary import steps_to_reach
 
@@ -532,7 +532,7 @@ def bench_learning(
     root.mkdir(parents=True, exist_ok=True)
     sb3_log = root / "sb3.jsonl"
     sb3_log.unlink(missing_ok=True)
-    layers = hidden_layers or preset("metaworld").sac.hidden_layers
+    layers = default_layers(hidden_layers)
     ours = [sys.executable, "-m", "corerl", "train", "--task", task, "--method", "env-dense", "--preset", "metaworld"]
     ours += ["--sac.hidden-layers", str(layers)]
     ours += ["--steps", str(steps), "--seed", str(seed), "--eval-every", str(eval_every)]

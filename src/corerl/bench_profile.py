@@ -133,11 +133,10 @@ def bench_profile(
 ) -> dict:
     """Profile ``steps`` steady-state steps (after the random and warm-up steps) in a fresh pinned process, SAC with
     ``hidden_layers`` × 256 networks (default: the ``metaworld`` preset's)."""
-    from corerl.bench_sac import _run
-    from corerl.config import preset
+    from corerl.bench_sac import _run, default_layers
     from corerl.machine import cpu_name
 
-    layers = hidden_layers or preset("metaworld").sac.hidden_layers
+    layers = default_layers(hidden_layers)
     return _run(_profile, task, steps, threads, {"hidden_layers": layers}) | {
         "cpu": cpu_name(),
         "hidden_layers": layers,

@@ -26,6 +26,13 @@ DIFFERENCES = (
 )
 
 
+def default_layers(hidden_layers: int | None) -> int:
+    """``hidden_layers``, or the ``metaworld`` preset's SAC depth when None: what every bench learner is built with."""
+    from corerl.config import preset
+
+    return hidden_layers or preset("metaworld").sac.hidden_layers
+
+
 def _pin(threads: int) -> None:
     cores = sorted(os.sched_getaffinity(0))[:threads]
     os.sched_setaffinity(0, cores)
@@ -149,7 +156,6 @@ def bench_sac(
     the ratios within a repeat (learners measured minutes apart), the figure least moved by the machine's drift.
     corerl bfloat16 is a row where the CPU has AMX tiles; a missing optional learner is a row that says so.
     """
-    from corerl.config import preset
     from corerl.machine import cpu_has_amx, cpu_name
 
     unknown = sorted(set(learners) - set(LEARNERS))
@@ -159,7 +165,7 @@ def bench_sac(
     if "corerl" in learners:
         kinds.insert(learners.index("corerl") + 1, ("corerl", "bfloat16"))
     cpu = cpu_name()
-    layers = hidden_layers or preset("metaworld").sac.hidden_layers
+    layers = default_layers(hidden_layers)
     rows: list[dict] = []
     for n in threads:
         runs: dict[tuple[str, str], list[dict]] = {}
