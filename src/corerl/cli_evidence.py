@@ -12,7 +12,7 @@ import numpy as np
 
 from corerl.cli_checks import check_endpoints, check_out, name_list, number_list
 from corerl.cli_flags import dotted
-from corerl.config import HumanConfig, TeacherConfig, apply_overrides
+from corerl.config import HumanConfig, TeacherConfig, TrainConfig, apply_overrides
 from corerl.errors import ConfigError
 from corerl.provenance import command_line
 
@@ -149,7 +149,8 @@ def cmd_teacher_stats(args: argparse.Namespace) -> None:
     out = args.out
     if out is None and config.teacher == "human":
         out = Path("runs") / f"teacher-stats_{args.task.replace('/', '-')}_human_s{args.seed}"
-    segment = args.segment or (20 if args.level == "video" else 1)
+    defaults = TrainConfig()  # CoRe's segments (rrm) at video level, RL-VLM-F's (rlvlmf) at image level
+    segment = args.segment or (defaults.rrm if args.level == "video" else defaults.rlvlmf).segment
     _, teacher, pairs, labels = label_rollout_pairs(
         args.task, config, args.pairs, args.episodes, segment, args.seed, out=out, batch=args.batch, human=human,
         level=args.level,
