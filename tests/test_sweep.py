@@ -155,7 +155,7 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
     try:
         while time.time() < deadline:  # one trial finished, another past its mid-run checkpoint (step 500)
             done = [n for n in NAMES if (out / n / "summary.json").exists()]
-            mid = [n for n in NAMES if n not in done and (out / n / "metrics.csv").exists() and len(_metrics(out / n))]
+            mid = [n for n in NAMES if n not in done and _last_evaluated_step(out / n) == 500]  # not yet at step 1000
             if done and mid:
                 break
             time.sleep(0.2)
@@ -216,6 +216,15 @@ def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_e
     for name in NAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name
+
+
+def _last_evaluated_step(folder: Path) -> int | None:
+    """The step of the trial's last metrics row; None before its first. The row at the last step (1000) comes just
+    before summary.json, so a trial whose last row is 1000 is finishing, not mid-run."""
+    if not (folder / "metrics.csv").exists():
+        return None
+    rows = _metrics(folder)
+    return int(rows[-1]["step"]) if rows else None
 
 
 def _kill_lock_holders(out: Path) -> None:
