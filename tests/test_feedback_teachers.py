@@ -1,5 +1,6 @@
 """Offline teachers (simulated VLM, scripted) and CoRe's video-level labeler over the fake server."""
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -177,6 +178,24 @@ def test_simulated_vlm_shares_are_not_forced_and_differ_by_task():
         assert shares[task] == pytest.approx(tuple(100 * c / 300 for c in counted))
     a, b = shares.values()
     assert max(abs(x - y) for x, y in zip(a, b, strict=True)) > 5.0, shares
+
+
+def test_the_score_rank_correlation_is_undefined_without_a_rank_order_and_warns_nothing():
+    varying = SegmentPair(seg([0.1, 0.2, 0.3, 0.4]), seg([0.5, 0.6, 0.7, 0.8]), "a")
+    flat = SegmentPair(seg([0.3] * 4), seg([0.3] * 4), "b")
+
+    def scored(first, second):
+        return Preference(1.0, None, None, "test", scores=(tuple(first), tuple(second)))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        monotone = label_stats([varying], [scored([1, 2, 3, 4], [5, 6, 7, 9])])
+        reversed_ = label_stats([varying], [scored([9, 7, 6, 5], [4, 3, 2, 1])])
+        constant_scores = label_stats([varying], [scored([5] * 4, [5] * 4)])
+        constant_progress = label_stats([flat], [scored([1, 2, 3, 4], [5, 6, 7, 8])])
+    assert monotone["score_spearman"] == pytest.approx(1.0)
+    assert reversed_["score_spearman"] == pytest.approx(-1.0)
+    assert np.isnan(constant_scores["score_spearman"]) and np.isnan(constant_progress["score_spearman"])
 
 
 def test_scripted_teacher_rules():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 from scipy.stats import spearmanr
 
 from corerl.feedback.teachers import true_label
@@ -36,7 +37,8 @@ def label_stats(pairs: Sequence[SegmentPair], labels: Sequence[Preference | None
     out = {f"{k}_pct": 100.0 * v / answered for k, v in counts.items() if k != "failed"}
     out["pairs"] = len(pairs)
     out["failed"] = counts["failed"]
-    out["score_spearman"] = float(spearmanr(scores, progress).statistic) if len(scores) > 2 else float("nan")
+    defined = len(scores) > 2 and np.ptp(scores) > 0 and np.ptp(progress) > 0  # a constant side has no rank order
+    out["score_spearman"] = float(spearmanr(scores, progress).statistic) if defined else float("nan")
     return out
 
 
