@@ -1,5 +1,6 @@
 """The analysis commands: teacher-stats, frm, rrm, report (small budgets)."""
 
+import json
 import re
 
 import numpy as np
@@ -175,6 +176,24 @@ def test_report_renders_table_and_png(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| Env Dense |" in out and "(n=2)" in out
     assert (tmp_path / "runs" / "report.png").stat().st_size > 10_000
+
+
+def test_report_names_the_trials_of_a_sweep_it_cannot_show_and_why(tmp_path):
+    from corerl.analysis.report import unfinished
+
+    names = ["a_done", "b_started", "c_failed", "d_absent"]
+    (tmp_path / "sweep.json").write_text(json.dumps({"trials": [{"name": n} for n in names]}))
+    for name in names[:3]:
+        (tmp_path / name).mkdir()
+    (tmp_path / "a_done" / "summary.json").write_text("{}")
+    (tmp_path / "b_started" / "metrics.csv").write_text("step,return\n500,1.0\n1000,2.0\n")
+    (tmp_path / "c_failed" / "failed.json").write_text("{}")
+    assert unfinished([tmp_path]) == [
+        "b_started (started at step 1,000)",
+        "c_failed (failed)",
+        "d_absent (no folder)",
+    ]
+    assert unfinished([tmp_path / "a_done"]) == []  # a run folder, not a sweep
 
 
 def test_bad_kl_weights_is_one_clear_error(capsys):

@@ -59,7 +59,9 @@ def _with_defaults(config: dict) -> dict:
 
 
 def unfinished(run_dirs: list[Path]) -> list[str]:
-    """Trials of the sweep folders among ``run_dirs`` that are not done (with their state), for the report's note."""
+    """Trials of the sweep folders among ``run_dirs`` that are not done (with their state), for the report's note.
+    A trial with no folder is queued in a live sweep, and in an archive (which holds only finished trials) may as
+    well be running elsewhere: it is named as having no folder."""
     from corerl.sweep.runner import MANIFEST, trial_state
 
     notes = []
@@ -67,8 +69,11 @@ def unfinished(run_dirs: list[Path]) -> list[str]:
         if not (root / MANIFEST).exists():
             continue
         for trial in json.loads((root / MANIFEST).read_text())["trials"]:
-            state, step = trial_state(root / trial["name"], 0)
-            if state != "done":
+            folder = root / trial["name"]
+            state, step = trial_state(folder, 0)
+            if not folder.exists():
+                notes.append(f"{trial['name']} (no folder)")
+            elif state != "done":
                 notes.append(f"{trial['name']} ({state}{f' at step {step:,}' if step else ''})")
     return notes
 
