@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(VENV)/bin/corerl train --preset quick --task metaworld/button-press --method core --steps 15000 --eval-every 2500
 
 test: $(STAMP)
-	$(PY) -m pytest -m "not slow and not browser" -q -n 2 --dist loadgroup
+	$(PY) -m pytest -m "not slow and not browser" -q -n 2 --dist loadgroup --durations=15
 
 test-all: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[dev,bench,browser]"
