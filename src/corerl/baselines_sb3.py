@@ -10,16 +10,22 @@ from pathlib import Path
 from corerl.tasks.gym_env import gym_env
 
 
+def sac_settings(buffer_size: int, random_steps: int, hidden_layers: int, seed: int) -> dict:
+    """The keyword arguments SB3's and SBX's ``SAC`` share, set like corerl's SAC (``hidden_layers`` x 256, lr 3e-4,
+    batch 512, init alpha 0.1). SBX has no target-update interval; SB3's is passed apart (2, as corerl's)."""
+    return dict(
+        learning_rate=3e-4, buffer_size=buffer_size, learning_starts=random_steps, batch_size=512, tau=0.005,
+        gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto_0.1",
+        policy_kwargs={"net_arch": [256] * hidden_layers}, seed=seed, verbose=0,
+    )  # fmt: skip
+
+
 def sb3_sac(env, seed: int, steps: int, random_steps: int = 1000, hidden_layers: int = 2):
-    """SB3 SAC configured like corerl's SAC (``hidden_layers`` x 256, lr 3e-4, batch 512, init alpha 0.1, target
-    every 2)."""
+    """SB3 SAC configured like corerl's SAC (:func:`sac_settings`, target every 2 updates)."""
     from stable_baselines3 import SAC
 
-    return SAC(
-        "MlpPolicy", env, learning_rate=3e-4, buffer_size=steps, learning_starts=random_steps, batch_size=512,
-        tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto_0.1", target_update_interval=2,
-        policy_kwargs={"net_arch": [256] * hidden_layers}, seed=seed, device="cpu", verbose=0,
-    )  # fmt: skip
+    settings = sac_settings(steps, random_steps, hidden_layers, seed)
+    return SAC("MlpPolicy", env, target_update_interval=2, device="cpu", **settings)
 
 
 def evaluate(model, env, episodes: int) -> tuple[float, float]:

@@ -83,14 +83,10 @@ def _sb3_family(task: str, steps: int, threads: int, learner: str, layers: int) 
     _pin(threads)
     import torch
 
-    from corerl.baselines_sb3 import gym_env
+    from corerl.baselines_sb3 import gym_env, sac_settings
 
     torch.set_num_threads(threads)
-    settings = dict(
-        learning_rate=3e-4, buffer_size=RANDOM_STEPS + WARMUP_STEPS + steps, learning_starts=RANDOM_STEPS,
-        batch_size=512, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto_0.1",
-        policy_kwargs={"net_arch": [256] * layers}, seed=0, verbose=0,
-    )  # fmt: skip
+    settings = sac_settings(RANDOM_STEPS + WARMUP_STEPS + steps, RANDOM_STEPS, layers, seed=0)
     if learner == "sb3":
         from stable_baselines3 import SAC
 
@@ -125,7 +121,7 @@ LEARNERS = ("corerl", "corerl-autograd", "sb3", "sbx")
 """What ``bench sac`` can measure: corerl's fused float32 update, its autograd reference path, SB3 and SBX."""
 
 
-def _measure(learner: str, task: str, steps: int, threads: int, precision: str = "float32", layers: int = 2) -> dict:
+def _measure(learner: str, task: str, steps: int, threads: int, precision: str, layers: int) -> dict:
     if learner == "corerl":
         return _run(_corerl, task, steps, threads, precision, "fused", layers)
     if learner == "corerl-autograd":

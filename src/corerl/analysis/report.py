@@ -70,10 +70,11 @@ def unfinished(run_dirs: list[Path]) -> list[str]:
             continue
         for trial in json.loads((root / MANIFEST).read_text())["trials"]:
             folder = root / trial["name"]
-            state, step = trial_state(folder, 0)
             if not folder.exists():
                 notes.append(f"{trial['name']} (no folder)")
-            elif state != "done":
+                continue
+            state, step = trial_state(folder, 0)
+            if state != "done":
                 notes.append(f"{trial['name']} ({state}{f' at step {step:,}' if step else ''})")
     return notes
 
