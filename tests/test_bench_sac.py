@@ -8,7 +8,11 @@ from corerl import bench_sac
 
 
 class _Calls(list):
-    layers: list[int]
+    """The learners measured, in order; ``layers``: the depth each was given."""
+
+    def __init__(self):
+        super().__init__()
+        self.layers: list[int] = []
 
 
 @pytest.fixture
@@ -16,11 +20,10 @@ def fake_measure(monkeypatch):
     """Each call returns the next rate of its learner; the calls are recorded in order."""
     rates = {"corerl": [30.0, 40.0, 35.0], "sbx": [25.0, 20.0, 30.0], "sb3": [10.0, 12.0, 11.0]}
     calls = _Calls()
-    calls_layers: list[int] = []
 
     def measure(learner, task, steps, threads, precision="float32", layers=2):
         calls.append(learner)
-        calls_layers.append(layers)
+        calls.layers.append(layers)
         rate = rates[learner][sum(c == learner for c in calls) - 1]
         return {"steps": 100, "seconds": 100 / rate, "warmup_s": 1.0}
 
@@ -28,7 +31,6 @@ def fake_measure(monkeypatch):
     monkeypatch.setattr(bench_sac, "_missing", lambda learner: None)
     monkeypatch.setattr("corerl.machine.cpu_has_amx", lambda: False)
     monkeypatch.setattr("corerl.machine.cpu_name", lambda: "Test CPU (avx2)")
-    calls.layers = calls_layers
     return calls
 
 
