@@ -352,7 +352,7 @@ def test_fc_chooses_by_candidate_success_alone_with_its_steps_per_candidate(
 
     trained = []
 
-    def train_candidate(self, build, component, n_steps, eval_episodes, index, folder):
+    def train_candidate(self, build, component, n_steps, eval_episodes, index, folder, shared_seed=False):
         trained.append((index, n_steps, folder.name))
         return CandidateRun(folder, 1.0 - successes[index], successes[index], None, None, None)  # train scores
 
@@ -380,7 +380,7 @@ def test_fc_by_evaluation_success_is_the_option(tmp_path, monkeypatch):
     monkeypatch.setattr(
         Trainer,
         "train_candidate",
-        lambda self, build, c, n, e, index, folder: CandidateRun(
+        lambda self, build, c, n, e, index, folder, shared_seed=False: CandidateRun(
             folder, evaluation[index], training[index], None, None, None
         ),
     )
@@ -395,3 +395,39 @@ def test_fc_by_evaluation_success_is_the_option(tmp_path, monkeypatch):
         formal = trainer.modules["formal"]
         chosen[score] = formal.fc_index[formal.search.best.id]
     assert chosen == {"train": 1, "eval": 2}
+
+
+@pytest.mark.parametrize("seeds, expected", [("own", [7001, 7002]), ("shared", [7000, 7000])])
+def test_fc_candidates_train_on_their_own_seeds_or_one_shared_seed(seeds, expected, tmp_path, monkeypatch):
+    """Real short trainings: each candidate's child run records its seed, and shared ones see the same random
+    phase (the same observations and actions before the first update), own ones do not."""
+    from corerl.config import apply_overrides, preset
+    from corerl.trainer import Trainer
+
+    random_phases = []
+    train = Trainer.train_candidate
+
+    def recording(self, *args, **kwargs):
+        run = train(self, *args, **kwargs)
+        idx = np.arange(100)  # the child's random_steps: min(run's, candidate steps // 2)
+        random_phases.append((run.buffer.obs(idx).numpy(), run.buffer.action(idx).numpy()))
+        return run
+
+    monkeypatch.setattr(Trainer, "train_candidate", recording)
+    config = apply_overrides(
+        preset("smoke"),
+        {
+            "task": "metaworld/button-press",
+            "method": "frm",
+            "seed": 7,
+            "steps": 10_000,
+            "random_steps": 1_000,
+            "frm": {"candidates": 2, "candidate_steps": 200, "candidate_seeds": seeds},
+        },
+    )
+    Trainer(config, tmp_path / "r").run(until=1)
+    folders = sorted((tmp_path / "r" / "formal" / "fc").iterdir())
+    assert [json.loads((f / "config.json").read_text())["seed"] for f in folders] == expected
+    (obs_a, act_a), (obs_b, act_b) = random_phases
+    same = np.array_equal(obs_a, obs_b) and np.array_equal(act_a, act_b)
+    assert same == (seeds == "shared")

@@ -31,7 +31,7 @@ ADVANCED: dict[type, frozenset[str]] = {
         | {"confusions", "score_noise", "score_step"}
         | {"beta", "gamma", "eps_mistake", "eps_skip", "eps_equal"}
     ),
-    FormalConfig: frozenset({"init_eval_episodes", "feedback_episodes", "cpu_s", "memory_mb"}),
+    FormalConfig: frozenset({"init_eval_episodes", "candidate_seeds", "feedback_episodes", "cpu_s", "memory_mb"}),
     LogConfig: frozenset({"wandb_entity", "wandb_mode"}),
     ResidualConfig: frozenset(
         {"importance_temperature", "max_epochs", "early_stop_accuracy", "augment_shift", "weight_decay"}

@@ -310,6 +310,7 @@ class RunHooks(Protocol):
         eval_episodes: int,
         index: int,
         folder: Path,
+        shared_seed: bool = False,
     ) -> CandidateRun: ...
 
 
@@ -406,10 +407,12 @@ class RunContext:
         eval_episodes: int,
         index: int,
         folder: Path,
+        shared_seed: bool = False,
     ) -> CandidateRun:
         """Train a fresh SAC for ``steps`` steps on reward ``component``, filled by the module ``build(child_ctx)``.
 
         This is F_c's short training of a candidate reward. ``index`` numbers the run's candidates (it seeds the
-        child); the child run lives in ``folder`` and is evaluated on ``eval_episodes`` episodes at its end.
+        child, unless ``shared_seed``: then every candidate gets the same seed); the child run lives in ``folder``
+        and is evaluated on ``eval_episodes`` episodes at its end.
         """
-        return self._hooks.train_candidate(build, component, steps, eval_episodes, index, folder)
+        return self._hooks.train_candidate(build, component, steps, eval_episodes, index, folder, shared_seed)

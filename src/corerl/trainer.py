@@ -239,9 +239,10 @@ class Trainer:
         self._clock = now
 
     def train_candidate(
-        self, build, component: str, steps: int, eval_episodes: int, index: int, folder: Path
+        self, build, component: str, steps: int, eval_episodes: int, index: int, folder: Path, shared_seed=False
     ) -> CandidateRun:
-        """A fresh SAC trained ``steps`` steps on ``component`` from the module ``build(child_context)`` (F_c)."""
+        """A fresh SAC trained ``steps`` steps on ``component`` from the module ``build(child_context)`` (F_c), seeded
+        by the run's seed and ``index`` (or the run's seed alone, ``shared_seed``)."""
         cfg = self.config
         child_config = dataclasses.replace(
             cfg,
@@ -253,7 +254,7 @@ class Trainer:
             video=False,
             tensorboard=False,
             log=dataclasses.replace(cfg.log, wandb=False),
-            seed=cfg.seed * 1000 + index,
+            seed=cfg.seed * 1000 + (0 if shared_seed else index),
         )
         probe = Method(
             "candidate", "", "F_c candidate", {component: 1.0}, build=lambda s: [build(s.context(component, None))]

@@ -72,6 +72,7 @@ ScorerName = Literal["simulated", "checkpoint"]
 CodegenFeedback = Literal["critique", "human"]
 StartState = Literal["near", "metaworld"]
 CandidateScore = Literal["train", "eval"]
+CandidateSeeds = Literal["own", "shared"]
 Fusion = Literal["scale", "clip"]
 FpRule = Literal["paper", "code"]
 OnTimeout = Literal["skip", "pause"]
@@ -242,6 +243,12 @@ class FormalConfig:
     (corerl before 0.2). Ties go to the candidate proposed first."""
     init_eval_episodes: Count = 3
     """Evaluation episodes at the end of each F_c candidate's training (its score when candidate_score is eval)."""
+    candidate_seeds: CandidateSeeds = "own"
+    """How the F_c candidates' trainings are seeded. own: candidate i with the run's seed x 1000 + i (corerl), so
+    each has its own random-action phase, and a success there (before any update, whatever its program) counts in
+    its score only; shared: every candidate with the run's seed x 1000 (common random numbers: the same random
+    phase, the same start states, so only the programs differ). The authors' code trains every candidate with seed 0
+    whatever the run's seed (``config/frm_iter.yaml``)."""
     initial_programs: str = ""
     """Reward programs a user hands in: comma-separated ``.py`` files. The F_c search chooses among them instead of
     asking the proposer (one file: used as it is, no training), as the authors' saved per-task programs; refinement

@@ -216,6 +216,7 @@ class FormalRewardModule(RewardModule):
             self.cfg.init_eval_episodes,
             index,
             self.ctx.run_dir / "formal" / "fc" / f"{index}_{program.id}",
+            shared_seed=self.cfg.candidate_seeds == "shared",
         )
 
     def _refine(self) -> dict[str, float]:
