@@ -1,12 +1,13 @@
 """The F_c table of docs/results.md: each initial-search candidate's training success, read from run folders.
 
-    python docs/evidence/fc-candidates.py RUN_OR_SWEEP_DIR...
+    python docs/evidence/fc-candidates.py [--by-seed] RUN_OR_SWEEP_DIR...
 
 For every run folder with an F_c search (``formal/search.jsonl`` and ``formal/fc/<i>_<id>/``), one row per
 candidate of the first search, in the order proposed: the training episodes it solved, how many of those came in
 the random-action phase (``random_steps``, before any SAC update, so before its reward program could matter), its
 F_c score as the search recorded it, and its policy's final evaluation. A run needs only to be past its search (a
-trial stopped after it counts). Reads files only; imports nothing of corerl.
+trial stopped after it counts). ``--by-seed``: one row per task and candidate, a column per seed (the offline
+proposer writes the same candidates on every seed of a task). Reads files only; imports nothing of corerl.
 """
 
 from __future__ import annotations
@@ -52,11 +53,47 @@ def runs_under(paths: list[Path]) -> list[Path]:
     return sorted(found)
 
 
+def by_seed(runs: list[Path]) -> None:
+    """Per task and candidate: each seed's training episodes solved (random-phase ones in brackets) and final
+    evaluation, the chosen candidate's cell in bold; and on which seeds it was chosen ("tie": its score was not the
+    only highest, so the search's order chose it)."""
+    cells: dict[tuple[str, int], dict] = {}
+    seeds: set[int] = set()
+    for run in runs:
+        task, _, seed = run.name.rpartition("_s")
+        task = task.rsplit("_", 1)[0].removeprefix("metaworld-")
+        seeds.add(int(seed))
+        scores = [e.get("fc") for e in first_search(run) if e.get("fc") is not None]
+        tie = scores.count(max(scores, default=None)) > 1  # chosen by order, not by its score
+        for index, entry in enumerate(first_search(run), start=1):
+            row = cells.setdefault((task, index), {"id": entry["id"], "chosen": []})
+            if entry.get("status") != "ok":
+                row[int(seed)] = "rejected"
+                continue
+            r = candidate_row(run, index, entry)
+            random = f" [{r['solved_random']}]" if r["solved_random"] else ""
+            text = f"{r['solved']}{random} ({r['eval']}/{r['eval_episodes']})"
+            row[int(seed)] = f"**{text}**" if r["chosen"] else text
+            if r["chosen"]:
+                row["chosen"].append(f"s{seed}" + (" (tie)" if tie else ""))
+    order = sorted(seeds)
+    print("| task | candidate | id | " + " | ".join(f"seed {s}" for s in order) + " | chosen on |")
+    print("|---|---|---|" + "---|" * len(order) + "---|")
+    for (task, index), row in sorted(cells.items()):
+        shown = " | ".join(row.get(s, "-") for s in order)
+        print(f"| {task} | {index} | `{row['id']}` | {shown} | {', '.join(row['chosen']) or '-'} |")
+
+
 def main(argv: list[str]) -> int:
+    pivot = "--by-seed" in argv
+    argv = [a for a in argv if a != "--by-seed"]
     if not argv:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2
     runs = runs_under([Path(a) for a in argv])
+    if pivot:
+        by_seed(runs)
+        return 0
     print("| run | candidate | id | training episodes solved | of them random-phase | F_c | final evaluation |")
     print("|---|---|---|---|---|---|---|")
     for run in runs:
