@@ -81,7 +81,7 @@ def by_seed(runs: list[Path]) -> None:
     print("|---|---|---|" + "---|" * len(order) + "---|")
     for (task, index), row in sorted(cells.items()):
         shown = " | ".join(row.get(s, "-") for s in order)
-        print(f"| {task} | {index} | `{row['id']}` | {shown} | {', '.join(row['chosen']) or '-'} |")
+        print(f"| {task} | {index} | `{row['id']}` | {shown} | {', '.join(sorted(row['chosen'])) or '-'} |")
 
 
 def main(argv: list[str]) -> int:
