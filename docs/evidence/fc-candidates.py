@@ -63,9 +63,10 @@ def by_seed(runs: list[Path]) -> None:
         task, _, seed = run.name.rpartition("_s")
         task = task.rsplit("_", 1)[0].removeprefix("metaworld-")
         seeds.add(int(seed))
-        scores = [e.get("fc") for e in first_search(run) if e.get("fc") is not None]
+        entries = first_search(run)
+        scores = [e.get("fc") for e in entries if e.get("fc") is not None]
         tie = scores.count(max(scores, default=None)) > 1  # chosen by order, not by its score
-        for index, entry in enumerate(first_search(run), start=1):
+        for index, entry in enumerate(entries, start=1):
             row = cells.setdefault((task, index), {"id": entry["id"], "chosen": []})
             if entry.get("status") != "ok":
                 row[int(seed)] = "rejected"

@@ -239,7 +239,7 @@ class Trainer:
         self._clock = now
 
     def train_candidate(
-        self, build, component: str, steps: int, eval_episodes: int, index: int, folder: Path, shared_seed=False
+        self, build, component: str, steps: int, eval_episodes: int, index: int, folder: Path, shared_seed: bool = False
     ) -> CandidateRun:
         """A fresh SAC trained ``steps`` steps on ``component`` from the module ``build(child_context)`` (F_c), seeded
         by the run's seed and ``index`` (or the run's seed alone, ``shared_seed``)."""
