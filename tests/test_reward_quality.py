@@ -106,6 +106,48 @@ def test_reward_quality_prints_one_rho_per_method_and_component_and_writes_the_p
     assert _digest(root) == before  # nothing in the run folders was written
 
 
+def _table(out: str) -> list[str]:
+    return [line for line in out.splitlines() if line.startswith("| drawer-open |")]
+
+
+def test_the_saved_records_report_a_run_whose_checkpoint_is_gone(runs, tmp_path, capsys):
+    import json
+    import shutil
+
+    root, _ = runs
+    assert main(["reward-quality", str(root / "core"), "--episodes", "2", "--out", str(tmp_path / "m")]) == 0
+    rebuilt = capsys.readouterr().out
+    saved = json.loads((tmp_path / "m" / "reward_quality.json").read_text())
+    records = {r["component"]: r for r in saved["records"]}
+    assert set(records) == {"formal", "residual", "total"} and saved["provenance"]["corerl_version"]
+    assert {(r["run"], r["seed"], r["step"], r["episodes"], len(r["curve"])) for r in records.values()} == {
+        ("core", 0, 600, 2, 20)
+    }
+    rhos = {c: float(m) for c, m in re.findall(r"\| CoRe \| (\w+) \| (-?\d\.\d+) ±", rebuilt)}
+    assert rhos == pytest.approx({c: r["rho"] for c, r in records.items()}, abs=6e-4)
+    # the run archived without its checkpoint: its records stand in for it, and give the same table
+    archived = tmp_path / "archive" / "core"
+    shutil.copytree(root / "core", archived, ignore=shutil.ignore_patterns("checkpoints"))
+    shutil.copy(tmp_path / "m" / "reward_quality.json", archived)
+    assert main(["reward-quality", str(tmp_path / "archive"), "--out", str(tmp_path / "again")]) == 0
+    again = capsys.readouterr().out
+    assert _table(again) == _table(rebuilt) and "0 run(s) rebuilt from their checkpoints, 1 read" in again
+    # records and a run rebuilt now are reported together, if measured alike
+    assert main(["reward-quality", str(tmp_path / "m"), str(root / "env-dense"), "--episodes", "2",
+                 "--out", str(tmp_path / "both")]) == 0  # fmt: skip
+    both = capsys.readouterr().out
+    assert "1 run(s) rebuilt from their checkpoints, 1 read" in both and len(_table(both)) == 4
+    assert main(["reward-quality", str(tmp_path / "m"), str(root / "env-dense"), "--episodes", "3"]) == 2
+    assert "measured with different episodes/held_out_seed/bins: 2/" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["reward-quality", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert "holds no run with a checkpoint and no reward_quality.json" in err and len(err.strip().splitlines()) == 1
+    (tmp_path / "empty" / "reward_quality.json").write_text('{"records": [{"run": "x"}]}')
+    assert main(["reward-quality", str(tmp_path / "empty")]) == 2
+    assert "not a reward-quality record file (KeyError" in capsys.readouterr().err
+
+
 def test_a_disturbance_run_is_measured_on_disturbed_frames_in_a_row_of_its_own(runs, tmp_path):
     import json
     import shutil

@@ -198,19 +198,24 @@ def build_parser(
         "each run's learned reward along held-out expert trajectories: rho with progress and a plot (Fig. 6)",
         "Each run's learned reward (formal, residual, their sum as trained; or the baseline's reward model), "
         "rebuilt from its checkpoint, along held-out successful expert trajectories: Spearman rho with true progress "
-        "per method, mean +- std over seeds, and the normalised reward-vs-progress plot (paper Fig. 6).",
+        "per method, mean +- std over seeds, and the normalised reward-vs-progress plot (paper Fig. 6). Each run's "
+        "numbers are also written to reward_quality.json beside the plot; such a file (or a folder holding them) "
+        "can be given in place of a run, so an archive without checkpoints can still be reported.",
     )
     quality.add_argument(
         "run_dirs",
         type=Path,
         nargs="+",
         metavar="RUN_DIR",
-        help="run folders (at their last checkpoint), a sweep folder, or folders holding runs",
+        help="run folders (at their last checkpoint), a sweep folder, folders holding runs, or reward_quality.json "
+        "files (or folders holding them) written by an earlier reward-quality",
     )
     quality.add_argument(
         "--episodes", type=int_at_least(1), default=10, help="held-out expert episodes per task (default: 10)"
     )
-    quality.add_argument("--out", type=Path, default=None, help="folder of reward_quality.png (default: the first)")
+    quality.add_argument(
+        "--out", type=Path, default=None, help="folder of reward_quality.png and .json (default: the first RUN_DIR)"
+    )
     heat = add_command(
         sub,
         "heatmap",

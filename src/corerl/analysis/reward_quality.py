@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import spearmanr
@@ -62,23 +64,30 @@ def normalised_curve(reward: np.ndarray, progress: np.ndarray, bins: int) -> np.
     return out
 
 
-def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED, bins: int = 20) -> list[dict]:
-    """Fig. 6 for run folders: each run's learned reward (:func:`~corerl.analysis.learned.load_learned_reward`)
-    along held-out successful expert trajectories of its task; Spearman rho with progress per component.
+MEASURES = "reward_quality.json"
+"""The file ``corerl reward-quality`` writes beside its plot: one record per run and component, read back in place
+of rebuilding a run (an archive keeps no checkpoint; these records keep what Fig. 6 needs of it)."""
 
-    Runs with the visual disturbance are evaluated on disturbed frames and form rows of their own (``CoRe
-    (disturbance)``). Returns one row per (task, method, component, start state) with ``rho_mean``, ``rho_std``
-    (over the runs' seeds whose rho is defined), ``n`` (those runs), ``undefined`` (runs whose reward was constant
-    along every trajectory), ``rhos`` (per run, NaN where undefined), ``seeds`` and ``curve`` (normalised reward per
-    progress bin, mean over trajectories, per run).
+_SETTINGS = ("episodes", "held_out_seed", "bins")
+
+
+def measure(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED, bins: int = 20) -> list[dict]:
+    """One record per run folder and reward component: the run's learned reward
+    (:func:`~corerl.analysis.learned.load_learned_reward`) along held-out successful expert trajectories of its task.
+
+    Runs with the visual disturbance are evaluated on disturbed frames and named ``CoRe (disturbance)``. Each record
+    holds ``run`` (the folder's name), ``task``, ``method`` (the paper's row), ``component``, ``start``, ``seed``,
+    ``step`` (the checkpoint's), ``rho`` (NaN: the reward was constant along every trajectory), ``curve``
+    (normalised reward per progress bin, mean over trajectories), ``trajectories`` and the settings ``episodes``,
+    ``held_out_seed`` and ``bins``.
     """
     from corerl.analysis.learned import load_learned_reward
     from corerl.rollouts import collect
     from corerl.trainer import load_run_config
 
     tests: dict[tuple, ReplayBuffer] = {}
-    rows: dict[tuple, dict] = {}
-    for run_dir in run_dirs:
+    records = []
+    for run_dir in map(Path, run_dirs):
         config = load_run_config(run_dir)
         scene = config.scene
         key = (config.task, config.frame_size, scene.start, scene.disturbance)
@@ -88,29 +97,124 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
             )
         test = tests[key]
         learned = load_learned_reward(run_dir, test)
-        method = learned.paper_row + (" (disturbance)" if scene.disturbance else "")
         parts = dict(learned.components)
         if len(parts) > 1:
             parts["total"] = learned.total
+        trajectories = expert_trajectories(test)
         for component, fn in parts.items():
-            row = rows.setdefault(
-                (learned.task, method, component, scene.start),
-                {"task": learned.task, "method": method, "component": component, "rhos": [], "seeds": []},
-            )
-            row["rhos"].append(reward_progress_spearman(fn, test))
-            row["seeds"].append(learned.seed)
-            row["trajectories"] = len(expert_trajectories(test))
-            curves = [
-                normalised_curve(np.asarray(fn(i), float), test.progress[i], bins) for i in expert_trajectories(test)
-            ]
+            curves = [normalised_curve(np.asarray(fn(i), float), test.progress[i], bins) for i in trajectories]
             with warnings.catch_warnings():  # a bin no trajectory reached stays NaN
                 warnings.simplefilter("ignore", RuntimeWarning)
-                mean = np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan)
-            row.setdefault("curves", []).append(mean)
-    out = []
-    for row in rows.values():
-        out.append(row | seed_spread(row["rhos"]))
-    return out
+                curve = np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan)
+            records.append({
+                "run": run_dir.name, "task": learned.task,
+                "method": learned.paper_row + (" (disturbance)" if scene.disturbance else ""),
+                "component": component, "start": scene.start, "seed": learned.seed, "step": learned.step,
+                "rho": reward_progress_spearman(fn, test), "curve": curve, "trajectories": len(trajectories),
+                "episodes": episodes, "held_out_seed": seed, "bins": bins,
+            })  # fmt: skip
+    return records
+
+
+def aggregate(records: list[dict]) -> list[dict]:
+    """Rows of Fig. 6 from :func:`measure`'s records: one per (task, method, component, start state), with ``rhos``,
+    ``seeds`` and ``curves`` per run, ``trajectories``, and :func:`seed_spread`'s ``rho_mean``, ``rho_std``, ``n``
+    and ``undefined``."""
+    rows: dict[tuple, dict] = {}
+    for r in records:
+        row = rows.setdefault(
+            (r["task"], r["method"], r["component"], r["start"]),
+            {"task": r["task"], "method": r["method"], "component": r["component"], "rhos": [], "seeds": []},
+        )
+        row["rhos"].append(r["rho"])
+        row["seeds"].append(r["seed"])
+        row.setdefault("curves", []).append(np.asarray(r["curve"], dtype=np.float64))
+        row["trajectories"] = r["trajectories"]
+    return [row | seed_spread(row["rhos"]) for row in rows.values()]
+
+
+def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED, bins: int = 20) -> list[dict]:
+    """Fig. 6 for run folders: :func:`aggregate` of :func:`measure`."""
+    return aggregate(measure(run_dirs, episodes, seed, bins))
+
+
+def _finite_or_none(values) -> list:
+    return [None if not np.isfinite(v) else float(v) for v in np.asarray(values, dtype=np.float64).ravel()]
+
+
+def save_measures(records: list[dict], folder: Path) -> Path:
+    """Write ``records`` to ``folder/reward_quality.json`` (strict JSON: NaN as null) with what measured them."""
+    from corerl.provenance import provenance
+
+    rows = [r | {"rho": _finite_or_none([r["rho"]])[0], "curve": _finite_or_none(r["curve"])} for r in records]
+    path = Path(folder) / MEASURES
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"format": 1, "provenance": provenance(), "records": rows}, indent=1) + "\n")
+    return path
+
+
+def load_measures(path: Path) -> list[dict]:
+    """The records of a ``reward_quality.json``; ConfigError (one line) for a file that is not one."""
+    from corerl.errors import ConfigError
+
+    try:
+        data = json.loads(Path(path).read_text())
+        records = data["records"]
+        for r in records:
+            r["rho"] = float("nan") if r["rho"] is None else float(r["rho"])
+            r["curve"] = np.array([np.nan if v is None else v for v in r["curve"]], dtype=np.float64)
+            missing = {"run", "task", "method", "component", "start", "seed", *_SETTINGS} - set(r)
+            if missing:
+                raise KeyError(sorted(missing)[0])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ConfigError(f"{path}: not a reward-quality record file ({type(error).__name__}: {error})") from None
+    return records
+
+
+def measure_sources(paths: list) -> tuple[list[Path], list[Path]]:
+    """The run folders with a checkpoint and the ``reward_quality.json`` files among ``paths`` or under them;
+    CheckpointError (one line) for a path holding neither."""
+    from corerl.analysis.learned import run_folders
+    from corerl.errors import CheckpointError
+
+    runs: list[Path] = []
+    files: list[Path] = []
+    for root in map(Path, paths):
+        if root.is_file():
+            files.append(root)
+            continue
+        found = sorted(root.rglob(MEASURES)) if root.is_dir() else []
+        try:
+            runs += run_folders([root])
+        except CheckpointError:
+            if not found:
+                raise CheckpointError(f"{root} holds no run with a checkpoint and no {MEASURES}") from None
+        files += found
+    return runs, files
+
+
+def merge_measures(measured: list[dict], saved: list[dict]) -> list[dict]:
+    """``measured`` (just now) and ``saved`` records as one list: a run and component measured now replaces its
+    saved record; ConfigError (one line) where two saved records of one run disagree or the settings differ."""
+    from corerl.errors import ConfigError
+
+    def key(r: dict) -> tuple:
+        return (r["run"], r["task"], r["method"], r["component"], r["seed"], r["start"])
+
+    out = {key(r): r for r in measured}
+    fresh = set(out)
+    for r in saved:
+        k = key(r)
+        if k in fresh:
+            continue
+        if k in out and not (np.isclose(out[k]["rho"], r["rho"], equal_nan=True)):
+            raise ConfigError(f"run {r['run']} ({r['component']}) has two saved records that disagree on rho")
+        out.setdefault(k, r)
+    settings = {tuple(r[s] for s in _SETTINGS) for r in out.values()}
+    if len(settings) > 1:
+        named = ", ".join(sorted("/".join(map(str, s)) for s in settings))
+        raise ConfigError(f"the records were measured with different {'/'.join(_SETTINGS)}: {named}")
+    return list(out.values())
 
 
 def plot_reward_quality(rows: list[dict], path) -> object:
