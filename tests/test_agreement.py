@@ -145,3 +145,31 @@ def test_an_rl_vlm_f_run_is_compared_with_the_image_level_stand_in(tmp_path):
         _store(folder, {0: F, 1: S, 2: N}, "human")
         (folder / "config.json").write_text(to_json(TrainConfig(method=method, task="metaworld/drawer-open")))
         assert agreement(folder, "simulated")["source_b"] == f"simulated-vlm-{level}"
+
+
+def test_against_visible_the_stand_in_without_noise_prefers_only_what_the_frames_show(tmp_path, capsys):
+    from corerl.config import TrainConfig, to_json
+
+    def segment(handle_x: float, i: int) -> Segment:
+        obs = np.zeros((20, 39), np.float32)
+        obs[:, 4] = handle_x  # drawer-open reads the handle's distance to its open position (the goal, at 0)
+        obs[:, 0] = np.linspace(0, 0.1 * i, 20)  # the arm moves, and is not what a VLM is asked about
+        return Segment(i, i, obs, np.zeros((20, 4), np.float32), np.zeros(20), np.zeros(20))
+
+    folder = tmp_path / "run"
+    store = PreferenceStore(folder / "preferences.sqlite")
+    closed, opened = 0.19, 0.03  # the table's start and done readings
+    pairs = [(closed, closed + 0.001, S), (closed, closed, F), (closed, opened, S), (opened, closed, S)]
+    for i, (x0, x1, y) in enumerate(pairs):
+        store.add(SegmentPair(segment(x0, i), segment(x1, i + 1), f"q{i}"), Preference(y, None, None, "sim"))
+    store.close()
+    (folder / "config.json").write_text(to_json(TrainConfig(method="core", task="metaworld/drawer-open")))
+    assert main(["agreement", str(folder), "--against", "visible"]) == 0
+    out = capsys.readouterr().out
+    assert "sim vs simulated-vlm-video without noise" in out.splitlines()[0]
+    rows = [line.split()[-3:] for line in out.splitlines()[2:5]]
+    assert rows == [["0", "1", "0"], ["0", "0", "0"], ["1", "1", "1"]]  # the last pair: A chose the closed drawer
+    assert (
+        out.splitlines()[-1]
+        == "pairs whose shown frames look alike (B: no preference): 2, given a preference by A: 2 (100.0 %)"
+    )

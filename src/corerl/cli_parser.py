@@ -425,8 +425,9 @@ def build_parser(
         "--against",
         default="simulated",
         metavar="SOURCE",
-        help="simulated or scripted (that offline teacher labels the stored pairs), or a folder holding "
-        "preferences.sqlite (its labels matched by query id) (default: simulated)",
+        help="simulated or scripted (that offline teacher labels the stored pairs), visible (the simulated VLM "
+        "without perception noise: what the shown frames show), or a folder holding preferences.sqlite (its labels "
+        "matched by query id) (default: simulated)",
     )
     agree.add_argument(
         "--source", default=None, help="only the stored labels of this source (needed when the store holds several)"

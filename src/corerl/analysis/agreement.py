@@ -1,7 +1,8 @@
 """Agreement of two label sources on the same segment pairs: Cohen's kappa and the confusion table.
 
 Source A is the labels stored in a folder's ``preferences.sqlite``; source B is an offline teacher (``simulated``,
-``scripted``) labelling the same stored pairs, or the labels of another folder's store matched by query id.
+``scripted``) labelling the same stored pairs, ``visible`` (the simulated VLM without its perception noise: what the
+shown frames show), or the labels of another folder's store matched by query id.
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def _teacher_labels(
     run_dir: Path, against: str, task: str | None, pairs: list[SegmentPair]
 ) -> tuple[str, list[Preference | None]]:
     """The offline teacher ``against``, built from the run's teacher config, labelling ``pairs`` (at image level,
-    one frame per image, for an ``rl-vlm-f`` run, as its own labeler)."""
+    one frame per image, for an ``rl-vlm-f`` run, as its own labeler); ``visible`` is the simulated VLM with its
+    perception noise at zero (its threshold, confusions and frames as configured)."""
     from corerl.config import TeacherConfig
     from corerl.feedback.baseline_teachers import image_teacher
     from corerl.feedback.teachers import make_teacher
@@ -90,6 +92,8 @@ def _teacher_labels(
         build = image_teacher if config.method == "rl-vlm-f" else make_teacher
     else:
         teacher_config, seed = TeacherConfig(), 0
+    if against == "visible":
+        teacher_config, against = dataclasses.replace(teacher_config, noise_scale=0.0), "simulated"
     if against == "simulated":
         from corerl.tasks import task_names
 
@@ -100,7 +104,8 @@ def _teacher_labels(
         if task not in task_names():
             raise ConfigError(f"unknown task {task!r}; valid tasks: {', '.join(task_names())}")
     teacher = build(dataclasses.replace(teacher_config, teacher=against), seed + TEACHER_SEED_OFFSET, task_name=task)
-    return teacher.name, teacher.label(pairs)
+    name = teacher.name if teacher_config.noise_scale else f"{teacher.name} without noise"
+    return name, teacher.label(pairs)
 
 
 def agreement(run_dir: Path | str, against: str, source: str | None = None, task: str | None = None) -> dict[str, Any]:
@@ -109,7 +114,8 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
     Args:
         run_dir: A run or analysis folder holding ``preferences.sqlite``.
         against: ``simulated`` or ``scripted`` (that offline teacher, built from the run's teacher config or the
-            defaults, with the run's seed + 17, labels the stored pairs), or another folder holding
+            defaults, with the run's seed + 17, labels the stored pairs), ``visible`` (the simulated VLM without
+            perception noise: a preference only where the shown frames differ visibly), or another folder holding
             ``preferences.sqlite`` (its labels matched by query id).
         source: Only the stored labels of this source (needed when the store holds several).
         task: Task of the simulated teacher (default: the run's; required for a folder without ``config.json``).
@@ -135,7 +141,7 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
         )
     source_a = source or sources[0]
     left_out = {"unlabelled_by_b": 0, "only_in_a": 0, "only_in_b": 0}
-    if against in ("simulated", "scripted"):
+    if against in ("simulated", "scripted", "visible"):
         source_b, labels = _teacher_labels(run_dir, against, task, [pair for pair, _ in items])
         left_out["unlabelled_by_b"] = sum(label is None for label in labels)
     elif (Path(against) / STORE).is_file():
@@ -146,7 +152,9 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
         labels = [other.get(pair.query_id) for pair, _ in items]
         source_b = "+".join(sorted({pref.source for pref in labels if pref is not None})) or "none"
     else:
-        raise ConfigError(f"--against must be simulated, scripted or a folder holding {STORE}; {against!r} is none")
+        raise ConfigError(
+            f"--against must be simulated, scripted, visible or a folder holding {STORE}; {against!r} is none"
+        )
     kept = [(pref.y, label.y) for (_, pref), label in zip(items, labels, strict=True) if label is not None]
     if not kept:
         raise ConfigError(f"{run_dir} and {against}: no pair labelled by both")
@@ -177,6 +185,13 @@ def format_agreement(result: dict[str, Any]) -> str:
     for name, row in zip(names, result["confusion"], strict=True):
         lines.append(
             name.ljust(width) + "".join(f"  {count:>{len(col)}}" for count, col in zip(row, names, strict=True))
+        )
+    if result["against"] == "visible":
+        alike = result["confusion"][0][1] + result["confusion"][2][1]
+        tied = sum(row[1] for row in result["confusion"])
+        share = f" ({100.0 * alike / tied:.1f} %)" if tied else ""
+        lines.append(
+            f"pairs whose shown frames look alike (B: no preference): {tied}, given a preference by A: {alike}{share}"
         )
     dropped = {k: v for k, v in result["left_out"].items() if v}
     if dropped:

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# What the ablation sweep's archive cannot measure later (issue 40), measured from each finished trial of
+# RUNS/sweep-ablation while its checkpoint and label database exist, into the trial's archived folder:
+#   reward_quality.json (+ .png)  Fig. 6 records of core/frm/rrm/rl-vlm-f (`corerl reward-quality` reads them back)
+#   labels-visible.json           its stored labels against the stand-in without noise (`corerl agreement --against
+#                                 visible --json`): how often a preference was stated where the shown frames look alike
+# A rerun measures only what is missing:
+#   bash docs/evidence/sweep-ablation-measures.sh          # RUNS: the folder holding sweep-ablation (/work/runs)
+#   corerl reward-quality docs/evidence/sweep-ablation --out docs/evidence/sweep-ablation   # the table, all trials
+# It runs this repository's corerl (reward_quality.json names its commit) at one thread, beside the sweep.
+here=$(cd "$(dirname "$0")" && pwd)
+runs=${RUNS:-/work/runs}/sweep-ablation
+corerl=${CORERL:-$here/../../.venv/bin/corerl}
+for trial in "$runs"/*_core_s* "$runs"/*_frm_s* "$runs"/*_rrm_s* "$runs"/*_rl-vlm-f_s*; do
+  name=$(basename "$trial")
+  target="$here/sweep-ablation/$name"
+  [[ -f $trial/summary.json && -f $target/summary.json ]] || continue
+  if [[ -f $trial/checkpoints/latest.pt && ! -f $target/reward_quality.json ]]; then
+    echo "[$(date +%T)] $name: reward quality"
+    OMP_NUM_THREADS=1 nice -n 5 "$corerl" reward-quality "$trial" --out "$target" || exit 1
+  fi
+  if [[ -f $trial/preferences.sqlite && ! -f $target/labels-visible.json ]]; then
+    echo "[$(date +%T)] $name: labels against the visible frames"
+    OMP_NUM_THREADS=1 nice -n 5 "$corerl" agreement "$trial" --against visible --json > "$target/labels-visible.tmp" \
+      && mv "$target/labels-visible.tmp" "$target/labels-visible.json" || exit 1
+  fi
+done
