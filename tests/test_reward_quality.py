@@ -148,6 +148,35 @@ def test_the_saved_records_report_a_run_whose_checkpoint_is_gone(runs, tmp_path,
     assert "not a reward-quality record file (KeyError" in capsys.readouterr().err
 
 
+def test_the_sweeps_measures_script_fills_each_archived_trial_once(runs, tmp_path):
+    import json
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root, _ = runs
+    name = "metaworld-drawer-open_core_s0"
+    shutil.copytree(root / "core", tmp_path / "runs" / "sweep-ablation" / name)
+    (tmp_path / "archive" / name).mkdir(parents=True)
+    shutil.copy(root / "core" / "summary.json", tmp_path / "archive" / name)
+    script = Path(__file__).parents[1] / "docs" / "evidence" / "sweep-ablation-measures.sh"
+    env = {"RUNS": str(tmp_path / "runs"), "ARCHIVE": str(tmp_path / "archive"), "EPISODES": "2",
+           "PATH": "/usr/bin:/bin", "CORERL": str(Path(sys.executable).parent / "corerl")}  # fmt: skip
+    done = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"{name}: reward quality" in done.stdout and f"{name}: labels against the visible frames" in done.stdout
+    records = json.loads((tmp_path / "archive" / name / "reward_quality.json").read_text())["records"]
+    assert {r["component"] for r in records} == {"formal", "residual", "total"} and records[0]["episodes"] == 2
+    labels = json.loads((tmp_path / "archive" / name / "labels-visible.json").read_text())
+    assert (
+        labels["against"] == "visible"
+        and labels["pairs"] == json.loads((root / "core" / "summary.json").read_text())["labels"]
+    )
+    again = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and again.stdout == ""  # nothing left to measure
+
+
 def test_a_disturbance_run_is_measured_on_disturbed_frames_in_a_row_of_its_own(runs, tmp_path):
     import json
     import shutil

@@ -7,17 +7,19 @@
 # A rerun measures only what is missing:
 #   bash docs/evidence/sweep-ablation-measures.sh          # RUNS: the folder holding sweep-ablation (/work/runs)
 #   corerl reward-quality docs/evidence/sweep-ablation --out docs/evidence/sweep-ablation   # the table, all trials
+# ARCHIVE: the archive (default: docs/evidence/sweep-ablation); EPISODES: held-out expert episodes (10).
 # It runs this repository's corerl (reward_quality.json names its commit) at one thread, beside the sweep.
 here=$(cd "$(dirname "$0")" && pwd)
 runs=${RUNS:-/work/runs}/sweep-ablation
+archive=${ARCHIVE:-$here/sweep-ablation}
 corerl=${CORERL:-$here/../../.venv/bin/corerl}
 for trial in "$runs"/*_core_s* "$runs"/*_frm_s* "$runs"/*_rrm_s* "$runs"/*_rl-vlm-f_s*; do
   name=$(basename "$trial")
-  target="$here/sweep-ablation/$name"
+  target="$archive/$name"
   [[ -f $trial/summary.json && -f $target/summary.json ]] || continue
   if [[ -f $trial/checkpoints/latest.pt && ! -f $target/reward_quality.json ]]; then
     echo "[$(date +%T)] $name: reward quality"
-    OMP_NUM_THREADS=1 nice -n 5 "$corerl" reward-quality "$trial" --out "$target" || exit 1
+    OMP_NUM_THREADS=1 nice -n 5 "$corerl" reward-quality "$trial" --episodes "${EPISODES:-10}" --out "$target" || exit 1
   fi
   if [[ -f $trial/preferences.sqlite && ! -f $target/labels-visible.json ]]; then
     echo "[$(date +%T)] $name: labels against the visible frames"
