@@ -143,9 +143,49 @@ def test_the_saved_records_report_a_run_whose_checkpoint_is_gone(runs, tmp_path,
     assert main(["reward-quality", str(tmp_path / "empty")]) == 2
     err = capsys.readouterr().err
     assert "holds no run with a checkpoint and no reward_quality.json" in err and len(err.strip().splitlines()) == 1
-    (tmp_path / "empty" / "reward_quality.json").write_text('{"records": [{"run": "x"}]}')
+    (tmp_path / "empty" / "reward_quality.json").write_text('{"format": 1, "records": [{"run": "x"}]}')
     assert main(["reward-quality", str(tmp_path / "empty")]) == 2
     assert "not a reward-quality record file (KeyError" in capsys.readouterr().err
+
+
+def test_a_run_rebuilt_now_replaces_its_saved_records_and_two_saved_ones_must_agree(runs, tmp_path, capsys):
+    import json
+    import shutil
+
+    root, _ = runs
+    run = tmp_path / "live" / "core"
+    shutil.copytree(root / "core", run)
+    assert main(["reward-quality", str(run), "--episodes", "2"]) == 0  # the records land in the run's folder
+    rebuilt = capsys.readouterr().out
+    saved = json.loads((run / "reward_quality.json").read_text())
+    saved_records = json.loads(json.dumps(saved["records"]))
+    for record in saved["records"]:
+        record["rho"], record["step"] = 0.123, 300  # as if measured at an earlier checkpoint
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    (stale / "reward_quality.json").write_text(json.dumps(saved))
+    # the run's own folder holds a run with a checkpoint: rebuilt, its reward_quality.json not read again
+    assert main(["reward-quality", str(run), "--episodes", "2", "--out", str(tmp_path / "a")]) == 0
+    again = capsys.readouterr().out
+    assert "1 run(s) rebuilt from their checkpoints, 0 read" in again and _table(again) == _table(rebuilt)
+    # a stale record of a run rebuilt now gives way to the new measurement
+    assert main(["reward-quality", str(run), str(stale), "--episodes", "2", "--out", str(tmp_path / "b")]) == 0
+    fresh = capsys.readouterr().out
+    assert _table(fresh) == _table(rebuilt) and "0.123" not in fresh
+    # two saved records of one run that differ: refused, naming both files
+    archive = tmp_path / "archive"
+    shutil.copytree(stale, archive / "x")
+    shutil.copy(run / "reward_quality.json", archive / "reward_quality.json")
+    assert main(["reward-quality", str(archive), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "hold different records (step 600 and 300)" in err or "hold different records (step 300 and 600)" in err
+    assert str(archive / "x" / "reward_quality.json") in err
+    # an archive's own summary is read, then written again in place, the same
+    shutil.rmtree(archive / "x")
+    assert main(["reward-quality", str(archive), "--out", str(archive)]) == 0
+    in_place = capsys.readouterr().out
+    assert "0 run(s) rebuilt from their checkpoints, 1 read" in in_place and _table(in_place) == _table(rebuilt)
+    assert json.loads((archive / "reward_quality.json").read_text())["records"] == saved_records
 
 
 def test_the_sweeps_measures_script_fills_each_archived_trial_once(runs, tmp_path):

@@ -55,7 +55,7 @@ def main(paths: list[str]) -> int:
     if not paths:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2
-    folders = sorted({f.parent for p in map(Path, paths) for f in p.glob("**/labels-visible.json")})
+    folders = sorted({f.parent.resolve() for p in map(Path, paths) for f in p.glob("**/labels-visible.json")})
     rows = [trial_row(f) for f in folders if (f / "summary.json").exists()]
     if not rows:
         print(f"no trial with labels-visible.json and summary.json under {' '.join(paths)}", file=sys.stderr)

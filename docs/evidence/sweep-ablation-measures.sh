@@ -13,17 +13,24 @@ here=$(cd "$(dirname "$0")" && pwd)
 runs=${RUNS:-/work/runs}/sweep-ablation
 archive=${ARCHIVE:-$here/sweep-ablation}
 corerl=${CORERL:-$here/../../.venv/bin/corerl}
+[[ -d $runs ]] || { echo "no sweep folder $runs (set RUNS)" >&2; exit 2; }
+failed=0
 for trial in "$runs"/*_core_s* "$runs"/*_frm_s* "$runs"/*_rrm_s* "$runs"/*_rl-vlm-f_s*; do
   name=$(basename "$trial")
   target="$archive/$name"
   [[ -f $trial/summary.json && -f $target/summary.json ]] || continue
   if [[ -f $trial/checkpoints/latest.pt && ! -f $target/reward_quality.json ]]; then
     echo "[$(date +%T)] $name: reward quality"
-    OMP_NUM_THREADS=1 nice -n 5 "$corerl" reward-quality "$trial" --episodes "${EPISODES:-10}" --out "$target" || exit 1
+    OMP_NUM_THREADS=1 nice -n 5 "$corerl" reward-quality "$trial" --episodes "${EPISODES:-10}" --out "$target" \
+      || { echo "  $name: reward quality failed" >&2; failed=1; }
   fi
   if [[ -f $trial/preferences.sqlite && ! -f $target/labels-visible.json ]]; then
     echo "[$(date +%T)] $name: labels against the visible frames"
-    OMP_NUM_THREADS=1 nice -n 5 "$corerl" agreement "$trial" --against visible --json > "$target/labels-visible.tmp" \
-      && mv "$target/labels-visible.tmp" "$target/labels-visible.json" || exit 1
+    if OMP_NUM_THREADS=1 nice -n 5 "$corerl" agreement "$trial" --against visible --json > "$target/.labels-visible.tmp"; then
+      mv "$target/.labels-visible.tmp" "$target/labels-visible.json"
+    else
+      rm -f "$target/.labels-visible.tmp"; echo "  $name: agreement failed" >&2; failed=1
+    fi
   fi
 done
+exit $failed

@@ -176,11 +176,13 @@ def cmd_teacher_stats(args: argparse.Namespace) -> None:
 def cmd_reward_quality(args: argparse.Namespace) -> None:
     from corerl.analysis import reward_quality as rq
 
+    first = Path(args.run_dirs[0])
+    out = args.out or (first.parent if first.is_file() else first)
     runs, files = rq.measure_sources(args.run_dirs)
     saved = [r for f in files for r in rq.load_measures(f)]
     records = rq.merge_measures(rq.measure(runs, episodes=args.episodes), saved)
     rows = rq.aggregate(records)
-    read = len({r["run"] for r in records} - {p.name for p in runs})
+    read = len({(r["source"], r["run"]) for r in records if "source" in r})
     print(
         f"Spearman rho of each learned reward with true progress along {rows[0]['trajectories']} held-out successful "
         "expert trajectories per task (paper Fig. 6), mean ± std over the runs' seeds, then each seed's (-: the "
@@ -195,8 +197,6 @@ def cmd_reward_quality(args: argparse.Namespace) -> None:
         rho = "-" if np.isnan(r["rho_mean"]) else f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f}"
         print(f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | {rho} | {r['n']} | {each} |")
     print("\npaper (Fig. 6, real VLM, sweep-into): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
-    first = Path(args.run_dirs[0])
-    out = args.out or (first.parent if first.is_file() else first)
     print(f"records: {rq.save_measures(records, out)}")
     print(f"plot: {rq.plot_reward_quality(rows, out / 'reward_quality.png')}")
 

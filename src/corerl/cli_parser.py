@@ -208,13 +208,16 @@ def build_parser(
         nargs="+",
         metavar="RUN_DIR",
         help="run folders (at their last checkpoint), a sweep folder, folders holding runs, or reward_quality.json "
-        "files (or folders holding them) written by an earlier reward-quality",
+        "files of an earlier reward-quality (given, or under a folder holding no run with a checkpoint: an archive)",
     )
     quality.add_argument(
         "--episodes", type=int_at_least(1), default=10, help="held-out expert episodes per task (default: 10)"
     )
     quality.add_argument(
-        "--out", type=Path, default=None, help="folder of reward_quality.png and .json (default: the first RUN_DIR)"
+        "--out",
+        type=Path,
+        default=None,
+        help="folder of reward_quality.png and .json (default: the first RUN_DIR, or the folder of a file given first)",
     )
     heat = add_command(
         sub,

@@ -92,7 +92,8 @@ def _teacher_labels(
         build = image_teacher if config.method == "rl-vlm-f" else make_teacher
     else:
         teacher_config, seed = TeacherConfig(), 0
-    if against == "visible":
+    visible = against == "visible"
+    if visible:
         teacher_config, against = dataclasses.replace(teacher_config, noise_scale=0.0), "simulated"
     if against == "simulated":
         from corerl.tasks import task_names
@@ -104,7 +105,7 @@ def _teacher_labels(
         if task not in task_names():
             raise ConfigError(f"unknown task {task!r}; valid tasks: {', '.join(task_names())}")
     teacher = build(dataclasses.replace(teacher_config, teacher=against), seed + TEACHER_SEED_OFFSET, task_name=task)
-    name = teacher.name if teacher_config.noise_scale else f"{teacher.name} without noise"
+    name = f"{teacher.name} without noise" if visible else teacher.name
     return name, teacher.label(pairs)
 
 

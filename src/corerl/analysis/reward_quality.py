@@ -143,37 +143,55 @@ def _finite_or_none(values) -> list:
 
 
 def save_measures(records: list[dict], folder: Path) -> Path:
-    """Write ``records`` to ``folder/reward_quality.json`` (strict JSON: NaN as null) with what measured them."""
+    """Write ``records`` to ``folder/reward_quality.json`` (strict JSON: NaN as null) with what measured them; the
+    file is written whole or not at all (a temporary file renamed)."""
     from corerl.provenance import provenance
 
-    rows = [r | {"rho": _finite_or_none([r["rho"]])[0], "curve": _finite_or_none(r["curve"])} for r in records]
+    rows = [
+        {k: v for k, v in r.items() if k != "source"}
+        | {"rho": _finite_or_none([r["rho"]])[0], "curve": _finite_or_none(r["curve"])}
+        for r in records
+    ]
     path = Path(folder) / MEASURES
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"format": 1, "provenance": provenance(), "records": rows}, indent=1) + "\n")
+    partial = path.with_name(f".{MEASURES}.partial")
+    partial.write_text(json.dumps({"format": 1, "provenance": provenance(), "records": rows}, indent=1) + "\n")
+    partial.replace(path)
     return path
 
 
+_REQUIRED = {"run", "task", "method", "component", "start", "seed", "step", "rho", "curve", "trajectories", *_SETTINGS}
+
+
 def load_measures(path: Path) -> list[dict]:
-    """The records of a ``reward_quality.json``; ConfigError (one line) for a file that is not one."""
+    """The records of a ``reward_quality.json`` (each with ``source``: the file); ConfigError (one line) for a file
+    that is not one."""
     from corerl.errors import ConfigError
 
     try:
         data = json.loads(Path(path).read_text())
+        if data.get("format") != 1:
+            raise ValueError(f"format {data.get('format')!r}, not 1")
         records = data["records"]
         for r in records:
-            r["rho"] = float("nan") if r["rho"] is None else float(r["rho"])
-            r["curve"] = np.array([np.nan if v is None else v for v in r["curve"]], dtype=np.float64)
-            missing = {"run", "task", "method", "component", "start", "seed", *_SETTINGS} - set(r)
+            missing = _REQUIRED - set(r)
             if missing:
                 raise KeyError(sorted(missing)[0])
-    except (OSError, ValueError, KeyError, TypeError) as error:
+            r["rho"] = float("nan") if r["rho"] is None else float(r["rho"])
+            r["curve"] = np.array([np.nan if v is None else v for v in r["curve"]], dtype=np.float64)
+            r["source"] = str(path)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise ConfigError(f"{path}: not a reward-quality record file ({type(error).__name__}: {error})") from None
     return records
 
 
 def measure_sources(paths: list) -> tuple[list[Path], list[Path]]:
-    """The run folders with a checkpoint and the ``reward_quality.json`` files among ``paths`` or under them;
-    CheckpointError (one line) for a path holding neither."""
+    """The run folders with a checkpoint, and the ``reward_quality.json`` files, among ``paths`` or under them.
+
+    A file is read where it stands in for runs: given itself, or under a path that holds no run with a checkpoint
+    (an archive); under a path that holds such runs they are rebuilt and its files are not read. CheckpointError
+    (one line) for a path holding neither.
+    """
     from corerl.analysis.learned import run_folders
     from corerl.errors import CheckpointError
 
@@ -183,38 +201,48 @@ def measure_sources(paths: list) -> tuple[list[Path], list[Path]]:
         if root.is_file():
             files.append(root)
             continue
-        found = sorted(root.rglob(MEASURES)) if root.is_dir() else []
         try:
             runs += run_folders([root])
         except CheckpointError:
+            found = sorted(root.rglob(MEASURES)) if root.is_dir() else []
             if not found:
                 raise CheckpointError(f"{root} holds no run with a checkpoint and no {MEASURES}") from None
-        files += found
-    return runs, files
+            files += found
+    return list(dict.fromkeys(r.resolve() for r in runs)), list(dict.fromkeys(f.resolve() for f in files))
 
 
 def merge_measures(measured: list[dict], saved: list[dict]) -> list[dict]:
-    """``measured`` (just now) and ``saved`` records as one list: a run and component measured now replaces its
-    saved record; ConfigError (one line) where two saved records of one run disagree or the settings differ."""
+    """``measured`` (just now) and ``saved`` records as one list: every measured record, and each saved one whose run
+    and component were not measured now, once. ConfigError (one line) where two saved records of one run and
+    component differ in step or rho, or the records' settings differ."""
     from corerl.errors import ConfigError
 
     def key(r: dict) -> tuple:
         return (r["run"], r["task"], r["method"], r["component"], r["seed"], r["start"])
 
-    out = {key(r): r for r in measured}
-    fresh = set(out)
+    fresh = {key(r) for r in measured}
+    kept: dict[tuple, dict] = {}
     for r in saved:
         k = key(r)
         if k in fresh:
             continue
-        if k in out and not (np.isclose(out[k]["rho"], r["rho"], equal_nan=True)):
-            raise ConfigError(f"run {r['run']} ({r['component']}) has two saved records that disagree on rho")
-        out.setdefault(k, r)
-    settings = {tuple(r[s] for s in _SETTINGS) for r in out.values()}
+        if k in kept:
+            other = kept[k]
+            if other["step"] != r["step"] or not np.isclose(other["rho"], r["rho"], equal_nan=True):
+                raise ConfigError(
+                    f"run {r['run']} ({r['component']}): {other['source']} and {r['source']} hold different records "
+                    f"(step {other['step']} and {r['step']}); give one of them"
+                )
+            continue
+        kept[k] = r
+    out = list(measured) + list(kept.values())
+    settings = {tuple(r[s] for s in _SETTINGS) for r in out}
     if len(settings) > 1:
         named = ", ".join(sorted("/".join(map(str, s)) for s in settings))
         raise ConfigError(f"the records were measured with different {'/'.join(_SETTINGS)}: {named}")
-    return list(out.values())
+    if not out:
+        raise ConfigError("no run and no record to report")
+    return out
 
 
 def plot_reward_quality(rows: list[dict], path) -> object:
