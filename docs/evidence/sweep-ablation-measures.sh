@@ -6,7 +6,8 @@
 #                                 visible --json`): how often a preference was stated where the shown frames look alike
 # A rerun measures only what is missing:
 #   bash docs/evidence/sweep-ablation-measures.sh          # RUNS: the folder holding sweep-ablation (/work/runs)
-#   corerl reward-quality docs/evidence/sweep-ablation --out docs/evidence/sweep-ablation   # the table, all trials
+#   corerl report docs/evidence/sweep-ablation     # both as tables ("Reward quality", "Labels against what ...")
+#   corerl reward-quality docs/evidence/sweep-ablation --out docs/evidence/sweep-ablation   # Fig. 6's plot, all trials
 # ARCHIVE: the archive (default: docs/evidence/sweep-ablation); EPISODES: held-out expert episodes (10).
 # It runs this repository's corerl (reward_quality.json names its commit) at one thread, beside the sweep.
 here=$(cd "$(dirname "$0")" && pwd)

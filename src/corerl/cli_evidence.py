@@ -191,10 +191,7 @@ def cmd_reward_quality(args: argparse.Namespace) -> None:
     )
     print("\n| task | method | component | rho | n | per seed |\n|---|---|---|---|---|---|")
     for r in rows:
-        each = ", ".join(
-            f"s{s} {'-' if np.isnan(v) else f'{v:.2f}'}" for s, v in zip(r["seeds"], r["rhos"], strict=True)
-        )
-        rho = "-" if np.isnan(r["rho_mean"]) else f"{r['rho_mean']:.3f} ± {r['rho_std']:.3f}"
+        rho, each = rq.rho_texts(r)
         print(f"| {r['task'].split('/')[-1]} | {r['method']} | {r['component']} | {rho} | {r['n']} | {each} |")
     print("\npaper (Fig. 6, real VLM, sweep-into): RRM 0.77, RRM w/o imp 0.56, RL-VLM-F 0.44")
     print(f"records: {rq.save_measures(records, out)}")

@@ -18,6 +18,7 @@ import numpy as np
 from corerl.analysis.comparisons import improvement_table, label_truth_table
 from corerl.analysis.costs import fc_table, wall_split_table
 from corerl.analysis.figures import save_figure
+from corerl.analysis.measures import labels_visible_table, reward_quality_table
 from corerl.analysis.parts import reward_parts_table
 from corerl.analysis.stats import iqm, stratified_bootstrap_ci
 from corerl.errors import CheckpointError
@@ -272,6 +273,8 @@ def tables(groups: list[Group]) -> str:
             f"{mean('fc_env_steps', 'formal_init_steps'):,.0f} | {mean('env_steps_total', 'steps'):,.0f} |"
         )
     out += label_truth_table(groups)
+    out += labels_visible_table(groups)
+    out += reward_quality_table(groups)
     out += reward_parts_table(groups)
     out += fc_table(groups)
     out += wall_split_table(groups)

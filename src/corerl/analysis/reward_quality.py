@@ -138,6 +138,16 @@ def reward_quality(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED
     return aggregate(measure(run_dirs, episodes, seed, bins))
 
 
+def rho_texts(row: dict) -> tuple[str, str]:
+    """An :func:`aggregate` row's ρ as printed: ``mean ± std`` (``-`` where no run's ρ is defined) and each seed's
+    (``s0 0.69, s1 -``)."""
+    each = ", ".join(
+        f"s{s} {'-' if np.isnan(v) else f'{v:.2f}'}" for s, v in zip(row["seeds"], row["rhos"], strict=True)
+    )
+    rho = "-" if np.isnan(row["rho_mean"]) else f"{row['rho_mean']:.3f} ± {row['rho_std']:.3f}"
+    return rho, each
+
+
 def _finite_or_none(values) -> list:
     return [None if not np.isfinite(v) else float(v) for v in np.asarray(values, dtype=np.float64).ravel()]
 
