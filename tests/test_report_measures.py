@@ -37,8 +37,8 @@ def test_the_report_tables_the_runs_reward_quality_and_labels_against_their_fram
     # alike: 6 + 4 + 2 = 12 of 20; a clip preferred on 8 of those 12; of the 8 others 7 as seen
     assert "| RRM | drawer-open | 60.0 | 66.7 | 87.5 | 0.20 | 1 |" in out
     # rho over the two defined runs: mean 0.7, std 0.1; all three runs measured
-    assert "| RRM | drawer-open | residual | 0.700 ± 0.100 (n=2) | 3/3 | s0 0.60, s1 -, s2 0.80 |" in out
-    assert "9 of 10 expert episodes per task" in out
+    assert "| RRM | drawer-open | residual | 0.700 ± 0.100 (n=2) | 3/3 | s0 0.60, s1 -, s2 0.80 | 9 |" in out
+    assert "trajectories of 10 expert episodes per task" in out
     assert "Reward quality" in (tmp_path / "r" / "report.md").read_text()
 
 

@@ -40,27 +40,28 @@ def reward_quality_table(groups) -> list[str]:
         try:
             merge_measures([], records)
         except ConfigError as error:
-            lines.append(f"| {g.row} | {g.task.split('/')[-1]} | - | {error} | - | - |")
+            lines.append(f"| {g.row} | {g.task.split('/')[-1]} | - | {error} | - | - | - |")
             continue
-        settings |= {(r["episodes"], r["trajectories"]) for r in records}
+        settings |= {r["episodes"] for r in records}
         measured = f"{sum(bool(found) for found in per_run.values())}/{len(g.runs)}"
         for row in aggregate(records):
             rho, each = rho_texts(row)
             lines.append(
                 f"| {g.row} | {g.task.split('/')[-1]} | {row['component']} | {rho} (n={row['n']}) | {measured} "
-                f"| {each} |"
+                f"| {each} | {row['trajectories']} |"
             )
     if not lines:
         return []
-    held_out = ", ".join(f"{t} of {e} expert episodes" for e, t in sorted(settings))
+    held_out = " or ".join(str(e) for e in sorted(settings))
     return [
         "",
         "**Reward quality** (paper Fig. 6: Spearman ρ of each learned reward with true progress along held-out "
-        f"successful expert trajectories, {held_out} per task; `corerl reward-quality` records in the run folders); "
-        "mean ± std over the runs whose ρ is defined (n), the runs measured of the row's, then each seed's",
+        f"successful expert trajectories of {held_out} expert episodes per task; `corerl reward-quality` records in the "
+        "run folders); mean ± std over the runs whose ρ is defined (n), the runs measured of the row's, each seed's, "
+        "and the trajectories (the episodes the expert solved)",
         "",
-        "| method | task | component | ρ | measured | per seed |",
-        "|---|---|---|---|---|---|",
+        "| method | task | component | ρ | measured | per seed | trajectories |",
+        "|---|---|---|---|---|---|---|",
         *lines,
     ]
 
