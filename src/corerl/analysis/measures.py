@@ -56,9 +56,9 @@ def reward_quality_table(groups) -> list[str]:
     return [
         "",
         "**Reward quality** (paper Fig. 6: Spearman ρ of each learned reward with true progress along held-out "
-        f"successful expert trajectories of {held_out} expert episodes per task; `corerl reward-quality` records in the "
-        "run folders); mean ± std over the runs whose ρ is defined (n), the runs measured of the row's, each seed's, "
-        "and the trajectories (the episodes the expert solved)",
+        f"successful expert trajectories of {held_out} expert episodes per task; `corerl reward-quality` records in "
+        "the run folders); mean ± std over the runs whose ρ is defined (n), the runs measured of the row's, each "
+        "seed's, and the trajectories (the episodes the expert solved)",
         "",
         "| method | task | component | ρ | measured | per seed | trajectories |",
         "|---|---|---|---|---|---|---|",
