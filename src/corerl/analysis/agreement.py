@@ -188,13 +188,32 @@ def format_agreement(result: dict[str, Any]) -> str:
             name.ljust(width) + "".join(f"  {count:>{len(col)}}" for count, col in zip(row, names, strict=True))
         )
     if result["against"] == "visible":
-        alike = result["confusion"][0][1] + result["confusion"][2][1]
-        tied = sum(row[1] for row in result["confusion"])
-        share = f" ({100.0 * alike / tied:.1f} %)" if tied else ""
+        shares = visible_shares(result)
+        share = "" if np.isnan(shares["alike_preferred"]) else f" ({shares['alike_preferred']:.1f} %)"
         lines.append(
-            f"pairs whose shown frames look alike (B: no preference): {tied}, given a preference by A: {alike}{share}"
+            f"pairs whose shown frames look alike (B: no preference): {shares['alike_pairs']}, given a preference by "
+            f"A: {shares['alike_preferred_pairs']}{share}"
         )
     dropped = {k: v for k, v in result["left_out"].items() if v}
     if dropped:
         lines.append("left out: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in dropped.items()))
     return "\n".join(lines)
+
+
+def visible_shares(result: dict[str, Any]) -> dict[str, Any]:
+    """From :func:`agreement`'s result against ``visible``: ``alike`` (% of the pairs whose shown frames look alike,
+    ``alike_pairs`` of them), ``alike_preferred`` (% of those the stored label prefers a clip anyway,
+    ``alike_preferred_pairs``), ``as_seen`` (% of the other pairs answered as they look; NaN where none) and
+    ``kappa``."""
+    table = result["confusion"]  # rows: stored labels, columns: the frames; order first, no preference, second
+    alike = sum(row[1] for row in table)
+    preferred = table[0][1] + table[2][1]
+    differ = result["pairs"] - alike
+    return {
+        "alike": 100.0 * alike / result["pairs"],
+        "alike_pairs": alike,
+        "alike_preferred": 100.0 * preferred / alike if alike else float("nan"),
+        "alike_preferred_pairs": preferred,
+        "as_seen": 100.0 * (table[0][0] + table[2][2]) / differ if differ else float("nan"),
+        "kappa": float(result["kappa"]),
+    }

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from corerl.analysis.agreement import visible_shares
+from corerl.analysis.reward_quality import MEASURES, aggregate, load_measures, merge_measures, rho_texts
 from corerl.errors import ConfigError
 
 VISIBLE = "labels-visible.json"
@@ -17,8 +19,6 @@ VISIBLE = "labels-visible.json"
 
 
 def _run_records(run: dict) -> list[dict]:
-    from corerl.analysis.reward_quality import MEASURES, load_measures
-
     path = Path(run["dir"]) / MEASURES
     if not path.exists():
         return []
@@ -29,8 +29,6 @@ def reward_quality_table(groups) -> list[str]:
     """Markdown lines: per row, task and reward component, Spearman rho of the learned reward with true progress
     along held-out expert trajectories (mean ± std over the runs whose rho is defined, then each seed's), read from
     the runs' ``reward_quality.json``; ``measured`` counts the row's runs that have one."""
-    from corerl.analysis.reward_quality import aggregate, merge_measures, rho_texts
-
     lines, settings = [], set()
     for g in groups:
         per_run = {id(run): _run_records(run) for run in g.runs}
@@ -64,21 +62,6 @@ def reward_quality_table(groups) -> list[str]:
         "|---|---|---|---|---|---|---|",
         *lines,
     ]
-
-
-def visible_shares(result: dict) -> dict:
-    """From ``corerl agreement --against visible``'s result: ``alike`` (% of the pairs whose shown frames look
-    alike), ``alike_preferred`` (% of those the stored label prefers a clip anyway), ``as_seen`` (% of the others
-    answered as they look) and ``kappa``."""
-    (ff, fn, fs), (nf, _, ns), (sf, sn, ss) = result["confusion"]  # rows: stored labels; columns: the frames
-    alike = sum(row[1] for row in result["confusion"])
-    differ = result["pairs"] - alike
-    return {
-        "alike": 100.0 * alike / result["pairs"],
-        "alike_preferred": 100.0 * (fn + sn) / alike if alike else float("nan"),
-        "as_seen": 100.0 * (ff + ss) / differ if differ else float("nan"),
-        "kappa": float(result["kappa"]),
-    }
 
 
 def labels_visible_table(groups) -> list[str]:
