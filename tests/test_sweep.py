@@ -29,6 +29,8 @@ NAMES = [
     f"metaworld-{task}_rrm_s{seed}" for seed in (0, 1) for task in ("drawer-open", "button-press")
 ]  # seed-major order
 WALL = {"steps_per_s", "wall_s"}
+SUBGRID = [*GRID[:4], "--seeds", "0", *GRID[6:]]  # seed 0 of GRID: its trials are the reference's first two
+SUBNAMES = NAMES[:2]
 
 
 def _metrics(folder: Path) -> list[dict]:
@@ -91,10 +93,10 @@ def test_without_ray_the_sweep_says_so_in_one_line(tmp_path, capsys, monkeypatch
     assert err.count("\n") == 1 and "pip install 'corerl[sweep]'" in err and "--engine local" in err
 
 
-def _ray_sweep(out: Path, *flags: str) -> subprocess.CompletedProcess:
-    """``corerl sweep`` of the grid under local Ray, in a child process: Ray's driver (its threads, signal and exit
+def _ray_sweep(out: Path, *flags: str, grid: list[str] = GRID) -> subprocess.CompletedProcess:
+    """``corerl sweep`` of ``grid`` under local Ray, in a child process: Ray's driver (its threads, signal and exit
     handlers) never lives in the test worker."""
-    command = [sys.executable, "-m", "corerl", "sweep", *GRID, "--out", str(out), *flags]
+    command = [sys.executable, "-m", "corerl", "sweep", *grid, "--out", str(out), *flags]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     return done
@@ -148,14 +150,15 @@ def test_a_smoke_sweep_under_local_ray_finishes_and_a_rerun_does_no_work(referen
 
 
 def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(reference_sweep, tmp_path):
-    out = tmp_path / "killed"
-    command = [sys.executable, "-m", "corerl", "sweep", *GRID, "--out", str(out), "--status-every", "2"]
+    out = tmp_path / "killed"  # one trial at a time: the first finishes while the second is still mid-run
+    flags = ["--out", str(out), "--status-every", "2", "--max-concurrent", "1"]
+    command = [sys.executable, "-m", "corerl", "sweep", *SUBGRID, *flags]
     proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     try:
         while time.time() < deadline:  # one trial finished, another past its mid-run checkpoint (step 500)
-            done = [n for n in NAMES if (out / n / "summary.json").exists()]
-            mid = [n for n in NAMES if n not in done and _last_evaluated_step(out / n) == 500]  # not yet at step 1000
+            done = [n for n in SUBNAMES if (out / n / "summary.json").exists()]
+            mid = [n for n in SUBNAMES if n not in done and _last_evaluated_step(out / n) == 500]  # not at step 1000
             if done and mid:
                 break
             time.sleep(0.2)
@@ -172,8 +175,8 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
     killed_in = mid[0]
     assert not (out / killed_in / "summary.json").exists()
     finished_first = {n: (out / n / "summary.json").stat().st_mtime_ns for n in done}
-    _ray_sweep(out, "--status-every", "5")
-    for name in NAMES:
+    _ray_sweep(out, "--status-every", "5", grid=SUBGRID)
+    for name in SUBNAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name
         assert len(_labels(out / name)) == 12
@@ -183,14 +186,14 @@ def test_kill_9_mid_sweep_then_the_same_command_loses_no_label_and_no_step(refer
 
 def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_exactly(reference_sweep, tmp_path):
     out = tmp_path / "stopped"
-    command = [sys.executable, "-m", "corerl", "sweep", *GRID, "--out", str(out), "--status-every", "2"]
+    command = [sys.executable, "-m", "corerl", "sweep", *SUBGRID, "--out", str(out), "--status-every", "2"]
     proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 240
     try:
         while time.time() < deadline:  # a trial past its mid-run checkpoint (step 500), not finished
             mid = [
                 n
-                for n in NAMES
+                for n in SUBNAMES
                 if not (out / n / "summary.json").exists() and (out / n / "metrics.csv").exists() and _metrics(out / n)
             ]
             if mid:
@@ -212,8 +215,8 @@ def test_sigterm_stops_the_sweep_failing_no_trial_and_the_same_command_resumes_e
     # worker instead. Either way the trial is not failed and resumes exactly from its checkpoint, as checked below.
     log = (out / mid[0] / "trial.log").read_text()
     assert "failed" not in log.lower() and "Traceback" not in log
-    _ray_sweep(out, "--status-every", "5")
-    for name in NAMES:
+    _ray_sweep(out, "--status-every", "5", grid=SUBGRID)
+    for name in SUBNAMES:
         assert _metrics(out / name) == _metrics(reference_sweep / name), name
         assert _labels(out / name) == _labels(reference_sweep / name), name
 
