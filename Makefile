@@ -1,4 +1,4 @@
-# `make demo` and `make test` set up .venv on first use (torch CPU build first, then the package).
+# `make demo` and `make test` set up .venv on first use (torch first, pinned by TORCH, then the package).
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
