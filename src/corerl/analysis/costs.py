@@ -1,6 +1,9 @@
-"""What a run spent, beside what it learned: the F_c search's candidates and where each row's hours went."""
+"""What a run spent, beside what it learned: the F_c search's candidates, where each row's hours went and on which
+machines."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 
@@ -129,4 +132,46 @@ def wall_split_table(groups) -> list[str]:
         out.append(
             f"| {row} | {len(runs)} | " + " | ".join(f"{mean[p]:,.0f}" for p in parts) + f" | {total:.2f} | {ratio} |"
         )
+    return out
+
+
+def machine_name(machine: dict) -> str:
+    """A machine record (``summary.json["provenance"]["machine"]``) in words: CPU, SIMD flags, cores, torch."""
+    flags = "+".join(machine.get("simd") or []) or "no listed SIMD"
+    amx = ", AMX" if machine.get("amx") else ""
+    cpu, cpus, torch = (machine.get(key, "?") for key in ("cpu", "cpus", "torch"))
+    return f"{cpu} ({flags}{amx}), {cpus} CPUs, torch {torch}"
+
+
+def machines_table(groups) -> list[str]:
+    """Markdown lines: the machines the runs ran on, read from their provenance (the start and every resume), with
+    the runs of each row that ran there, and the runs that ran on more than one. One machine: a single sentence.
+    Hours and wall splits compare only across runs of one machine; a run resumed on another kind of CPU is also
+    another computation (different matmul kernels), though not a worse one."""
+    where: dict[str, dict[str, int]] = {}  # machine -> row -> runs that ran there
+    moved = []
+    for g in groups:
+        for run in g.runs:
+            provenance = run["summary"].get("provenance") or {}
+            records = [provenance.get("machine"), *(r.get("machine") for r in provenance.get("resumes") or [])]
+            names = list(dict.fromkeys(machine_name(m) for m in records if m))
+            for name in names:
+                rows = where.setdefault(name, {})
+                rows[g.row] = rows.get(g.row, 0) + 1
+            if len(names) > 1:
+                moved.append(Path(run["dir"]).name)
+    if not where:
+        return []
+    if len(where) == 1:
+        return ["", f"**Machine**: every run ran on {next(iter(where))} (its provenance)."]
+    out = [
+        "",
+        "**Machines** (each run's provenance: where it started and where it resumed; hours and wall splits compare "
+        "only across runs of one machine)",
+        "",
+        "| machine | runs there |",
+        "|---|---|",
+    ]
+    out += [f"| {name} | " + ", ".join(f"{row} {n}" for row, n in rows.items()) + " |" for name, rows in where.items()]
+    out += ["", "Runs on more than one machine: " + (", ".join(sorted(moved)) if moved else "none") + "."]
     return out

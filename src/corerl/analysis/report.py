@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from corerl.analysis.comparisons import improvement_table, label_truth_table
-from corerl.analysis.costs import fc_table, wall_split_table
+from corerl.analysis.costs import fc_table, machines_table, wall_split_table
 from corerl.analysis.figures import save_figure
 from corerl.analysis.measures import labels_visible_table, reward_quality_table
 from corerl.analysis.parts import reward_parts_table
@@ -278,6 +278,7 @@ def tables(groups: list[Group]) -> str:
     out += reward_parts_table(groups)
     out += fc_table(groups)
     out += wall_split_table(groups)
+    out += machines_table(groups)
     return "\n".join(out + ["", *per_run_table(groups)])
 
 
