@@ -38,15 +38,25 @@ def improvement_table(groups, reference: str = REFERENCE) -> list[str]:
     return out
 
 
+def improvement(groups, reference: str, row: str) -> tuple[float, float, float] | None:
+    """``P(reference > row)`` and its 95 % CI over the success-metric tasks both rows ran (rows as the report
+    names them); None when they share no such task."""
+    tasks = _success_tasks(groups)
+    mine, theirs = _success_strata(groups, reference, tasks), _success_strata(groups, row, tasks)
+    if not any(len(a) and len(b) for a, b in zip(mine, theirs, strict=True)):
+        return None
+    return probability_of_improvement(mine, theirs)
+
+
 def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -> list[str]:
     mine = _success_strata(groups, reference, tasks)
     lines = []
     for row in others:
         theirs = _success_strata(groups, row, tasks)
-        shared = [t.split("/")[-1] for t, a, b in zip(tasks, mine, theirs, strict=True) if len(a) and len(b)]
-        if not shared:
+        found = improvement(groups, reference, row)
+        if found is None:
             continue
-        p, low, high = probability_of_improvement(mine, theirs)
+        p, low, high = found
         per_task = [
             f"{t.split('/')[-1]} {float(task_improvement(np.asarray(a, float), np.asarray(b, float))):.2f}"
             for t, a, b in zip(tasks, mine, theirs, strict=True)

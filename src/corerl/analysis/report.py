@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.analysis.comparisons import improvement_table, label_truth_table
+from corerl.analysis.comparisons import REFERENCE, improvement, improvement_table, label_truth_table, ordering
 from corerl.analysis.costs import fc_table, machines_table, wall_split_table
 from corerl.analysis.figures import save_figure
 from corerl.analysis.measures import labels_visible_table, reward_quality_table
@@ -214,6 +214,46 @@ def _steps_text(g: Group) -> str:
     return f"{np.mean(reached):,.0f} ({len(reached)}/{len(steps)})" if reached else f"- (0/{len(steps)})"
 
 
+def glance_table(groups: list[Group]) -> list[str]:
+    """Markdown lines: the report in one table, tasks as rows and the report's rows (methods, CoRe's first) as
+    columns: final evaluation mean ± std over seeds (n), the IQM over the success-metric tasks with its CI, and
+    ``P(CoRe > X)`` with its CI and what it says of the paper's ordering, where CoRe has exactly one row."""
+    tasks, rows, cells = _cells(groups)
+    success = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
+    ours = [row for row in rows if any(g.row == row and g.method == REFERENCE for g in groups)]
+    rows = ours + [row for row in rows if row not in ours]
+
+    def cell(g: Group) -> str:
+        s = g.scores()
+        return f"{s.mean():.1f} ± {s.std():.1f} ({len(s)})"
+
+    out = [
+        "**At a glance**: final evaluation success % (MetaWorld; episode reward on the deformable tasks), mean ± "
+        "std over seeds (n); the IQM over the MetaWorld tasks [95 % stratified-bootstrap CI], for rows that ran every "
+        f"one; P({REFERENCE} > X) [95 % CI] and the paper's {REFERENCE} > X (the tables below say how)",
+        "",
+        "| task | " + " | ".join(rows) + " |",
+        "|---|" + "---|" * len(rows),
+    ]
+    for task in tasks:
+        line = [cell(cells[(row, task)]) if (row, task) in cells else "-" for row in rows]
+        out.append(f"| {task.split('/')[-1]} | " + " | ".join(line) + " |")
+    if len(success) > 1:
+        iqms = []
+        for row in rows:
+            strata = [cells[(row, t)].scores() for t in success if (row, t) in cells]
+            iqms.append(_ci_text(np.concatenate(strata), strata) if len(strata) == len(success) else "-")
+        out.append("| MetaWorld IQM | " + " | ".join(iqms) + " |")
+    if len(ours) == 1:
+        texts = []
+        for row in rows:
+            found = None if row == ours[0] else improvement(groups, ours[0], row)
+            texts.append("-" if found is None else f"{found[0]:.2f} [{found[1]:.2f}, {found[2]:.2f}] "
+                         f"{ordering(found[1], found[2])}")  # fmt: skip
+        out.append(f"| P({REFERENCE} > X) | " + " | ".join(texts) + " |")
+    return out + [""]
+
+
 def tables(groups: list[Group]) -> str:
     """Markdown: Table 1 (mean ± std and IQM with 95 % CI per task), final task progress, steps to 80 %, Table 3
     and Table 4, then one row per run."""
@@ -224,6 +264,7 @@ def tables(groups: list[Group]) -> str:
     head = "| method | " + " | ".join(short) + (" | MetaWorld IQM [95% CI] |" if aggregate else " |")
     bar = "|---|" + "---|" * (len(tasks) + aggregate)
     out = [
+        *glance_table(groups),
         "**Final evaluation: success % (MetaWorld), episode reward (deformable tasks)**; mean ± std over seeds "
         "(n = seeds), then IQM [95 % stratified-bootstrap CI]",
         "",

@@ -1,0 +1,51 @@
+"""``corerl report``'s first table: tasks × methods, the IQM over tasks and P(CoRe > X), computed by hand here."""
+
+import json
+import re
+from pathlib import Path
+
+from corerl.cli import main
+
+
+def _run(folder: Path, task: str, method: str, row: str, seed: int, success: float) -> None:
+    folder.mkdir(parents=True)
+    (folder / "metrics.csv").write_text("step,episode\n500,1\n")
+    curve = [{"step": 500, "success": success, "return": 1.0, "progress": 0.5}]
+    summary = {"task": task, "method": method, "paper_row": row, "seed": seed, "metric": "success", "steps": 500}
+    summary |= {"final_eval_success": success, "final_eval_return": 1.0, "eval_curve": curve}
+    (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def _glance(out: str) -> list[str]:
+    lines = out.splitlines()
+    assert lines[0].startswith("**At a glance**")
+    return lines[2 : lines.index("", 2)]
+
+
+def test_the_first_table_holds_each_cell_the_iqm_over_tasks_and_p_core_over_each(tmp_path, capsys):
+    a, b = "metaworld/drawer-open", "metaworld/button-press"
+    for seed, (dense, core) in enumerate([(0.0, 1.0), (0.2, 0.8), (0.4, 0.6)]):  # env-dense listed first
+        _run(tmp_path / f"a_dense_{seed}", a, "env-dense", "Env Dense", seed, dense)
+        _run(tmp_path / f"a_core_{seed}", a, "core", "CoRe", seed, core)
+        _run(tmp_path / f"a_frm_{seed}", a, "frm", "FRM", seed, 0.7)
+        _run(tmp_path / f"b_dense_{seed}", b, "env-dense", "Env Dense", seed, 0.5)
+    for seed in range(2):
+        _run(tmp_path / f"b_core_{seed}", b, "core", "CoRe", seed, 0.5)
+    assert main(["report", str(tmp_path)]) == 0
+    head, bar, *rows = _glance(capsys.readouterr().out)
+    assert head.split(" | ")[1:] == ["CoRe", "Env Dense", "FRM |"]  # CoRe's column first
+    assert rows[:2] == [
+        "| drawer-open | 80.0 ± 16.3 (3) | 20.0 ± 16.3 (3) | 70.0 ± 0.0 (3) |",  # population std: sqrt(800 / 3)
+        "| button-press | 50.0 ± 0.0 (2) | 50.0 ± 0.0 (3) | - |",
+    ]
+    # IQM: the middle half of the pooled runs (25 % trimmed off each end): CoRe 50, 50, 60, 80, 100 -> 50, 60, 80
+    iqm = re.fullmatch(
+        r"\| MetaWorld IQM \| ([\d.]+) \[[\d.]+, [\d.]+\] \| ([\d.]+) \[[\d.]+, [\d.]+\] \| - \|", rows[2]
+    )
+    assert iqm and (float(iqm.group(1)), float(iqm.group(2))) == (63.3, 40.0)
+    # P(CoRe > Env Dense): drawer-open 9/9 pairs in every resample (60 > 40), button-press all ties 0.5: mean 0.75.
+    # P(CoRe > FRM): drawer-open only, 6 of 9 pairs; a resample of CoRe's runs can be all 60 % or all 100 %.
+    p = re.fullmatch(
+        r"\| P\(CoRe > X\) \| - \| 0\.75 \[0\.75, 0\.75\] holds \| 0\.67 \[([\d.]+), ([\d.]+)\] (.+) \|", rows[3]
+    )
+    assert p and float(p.group(1)) < 0.5 < float(p.group(2)) and p.group(3) == "not resolved"
