@@ -5,6 +5,7 @@ import re
 from pathlib import Path
 
 from corerl.cli import main
+from corerl.config import apply_overrides, preset, to_json
 
 
 def _run(folder: Path, task: str, method: str, row: str, seed: int, success: float) -> None:
@@ -48,4 +49,51 @@ def test_the_first_table_holds_each_cell_the_iqm_over_tasks_and_p_core_over_each
     p = re.fullmatch(
         r"\| P\(CoRe > X\) \| - \| 0\.75 \[0\.75, 0\.75\] holds \| 0\.67 \[([\d.]+), ([\d.]+)\] (.+) \|", rows[3]
     )
-    assert p and float(p.group(1)) < 0.5 < float(p.group(2)) and p.group(3) == "not resolved"
+    assert p and float(p.group(1)) < 0.5 < float(p.group(2)) and p.group(3) == "not resolved (1 of 2 tasks)"
+    assert len(rows) == 4
+
+
+def test_a_deformable_task_is_a_row_of_rewards_outside_the_iqm_and_p_and_a_split_core_gets_a_p_row_each(
+    tmp_path, capsys
+):
+    a, b = "metaworld/drawer-open", "metaworld/button-press"
+    for seed in range(2):
+        _run(tmp_path / f"a_dense_{seed}", a, "env-dense", "Env Dense", seed, 0.0)
+        _run(tmp_path / f"b_dense_{seed}", b, "env-dense", "Env Dense", seed, 0.0)
+        _run(tmp_path / f"a_core_{seed}", a, "core", "CoRe", seed, 1.0)
+        _run(tmp_path / f"b_core_{seed}", b, "core", "CoRe", seed, 1.0)
+    assert main(["report", str(tmp_path)]) == 0
+    plain = _glance(capsys.readouterr().out)
+    for seed, reward in enumerate((900.0, 700.0)):  # far above every success %, were it pooled with them
+        folder = tmp_path / f"cloth_core_{seed}"
+        _run(folder, "deformable/fold-cloth", "core", "CoRe", seed, 0.0)
+        summary = json.loads((folder / "summary.json").read_text())
+        summary |= {"metric": "return", "final_eval_return": reward}
+        (folder / "summary.json").write_text(json.dumps(summary))
+    assert main(["report", str(tmp_path)]) == 0
+    head, bar, *rows = _glance(capsys.readouterr().out)
+    assert "| fold-cloth | 800.0 ± 100.0 (2) | - |" in rows
+    assert [r for r in rows if not r.startswith("| fold-cloth")] == plain[2:]  # the IQM and P rows unchanged
+    assert "| MetaWorld IQM | 100.0 [100.0, 100.0] | 0.0 [0.0, 0.0] |" in rows
+    assert "| P(CoRe > X) | - | 1.00 [1.00, 1.00] holds |" in rows
+    # CoRe split in two rows by a setting: each gets its own P row, and neither is compared with the other
+    for name, task, kl_weight in [
+        ("a_core_0", a, 0.0),
+        ("a_core_1", a, 5.0),
+        ("b_core_0", b, 5.0),
+        ("b_core_1", b, 5.0),
+        ("cloth_core_0", "deformable/fold-cloth", 5.0),
+        ("cloth_core_1", "deformable/fold-cloth", 5.0),
+    ]:
+        config = apply_overrides(preset("metaworld"), {"task": task, "method": "core", "rrm": {"kl_weight": kl_weight}})
+        (tmp_path / name / "config.json").write_text(to_json(config))
+    assert main(["report", str(tmp_path)]) == 0
+    head, bar, *rows = _glance(capsys.readouterr().out)
+    assert head.split(" | ")[1:3] == ["CoRe (rrm.kl_weight=0.0)", "CoRe (rrm.kl_weight=5.0)"]
+    p_rows = [r for r in rows if r.startswith("| P(")]
+    assert [r.split(" | ")[0] for r in p_rows] == [
+        "| P(CoRe (rrm.kl_weight=0.0) > X)",
+        "| P(CoRe (rrm.kl_weight=5.0) > X)",
+    ]
+    assert all(r.split(" | ")[1:3] == ["-", "-"] for r in p_rows), p_rows  # not compared with each other
+    assert p_rows[0].endswith("| 1.00 [1.00, 1.00] holds (1 of 2 tasks) |")  # drawer-open only

@@ -38,7 +38,7 @@ def test_runs_on_two_machines_are_counted_per_row_and_a_moved_run_is_named(tmp_p
         "|---|---|",
         "| AMD EPYC (avx2), 2 CPUs, torch 2.13.0+cpu | Env Dense 2, RRM 1 |",
         "| AMD EPYC (avx2+avx512f), 2 CPUs, torch 2.13.0+cpu | RRM 2 |",
-        "Runs on more than one machine: rrm_s0.",
+        "Runs on more than one kind of machine: drawer-open RRM s0.",
     ]
 
 
@@ -49,4 +49,21 @@ def test_one_machine_is_one_sentence_and_amx_is_named(tmp_path, capsys):
     assert _section(capsys.readouterr().out) == [
         "**Machine**: every run ran on Intel Xeon (avx2+avx512f+amx_bf16, AMX), 2 CPUs, torch 2.13.0+cpu "
         "(its provenance)."
+    ]
+
+
+def test_an_older_record_without_simd_flags_is_the_same_kind_and_a_run_without_provenance_is_counted(tmp_path, capsys):
+    older = {k: v for k, v in AVX2.items() if k not in ("simd", "amx")}  # written before SIMD flags were recorded
+    _run(tmp_path / "rrm_s0", "rrm", "RRM", 0, older, AVX2)  # resumed by a newer corerl on the same machine
+    _run(tmp_path / "rrm_s1", "rrm", "RRM", 1, older)
+    _run(tmp_path / "rrm_s2", "rrm", "RRM", 2, AVX512)
+    summary = json.loads((tmp_path / "rrm_s2" / "summary.json").read_text())
+    del summary["provenance"]
+    (tmp_path / "rrm_s2" / "summary.json").write_text(json.dumps(summary))
+    assert main(["report", str(tmp_path)]) == 0
+    assert _section(capsys.readouterr().out)[3:] == [
+        "| AMD EPYC (avx2), 2 CPUs, torch 2.13.0+cpu | RRM 1 |",
+        "| AMD EPYC (SIMD not recorded), 2 CPUs, torch 2.13.0+cpu | RRM 1 |",
+        "| (no machine recorded) | RRM 1 |",
+        "Runs on more than one kind of machine: none.",
     ]

@@ -38,10 +38,10 @@ def improvement_table(groups, reference: str = REFERENCE) -> list[str]:
     return out
 
 
-def improvement(groups, reference: str, row: str) -> tuple[float, float, float] | None:
-    """``P(reference > row)`` and its 95 % CI over the success-metric tasks both rows ran (rows as the report
-    names them); None when they share no such task."""
-    tasks = _success_tasks(groups)
+def improvement(groups, reference: str, row: str, tasks: list[str] | None = None) -> tuple[float, float, float] | None:
+    """``P(reference > row)`` and its 95 % CI over the success-metric tasks (or ``tasks``) both rows ran (rows as
+    the report names them); None when they share no such task."""
+    tasks = _success_tasks(groups) if tasks is None else tasks
     mine, theirs = _success_strata(groups, reference, tasks), _success_strata(groups, row, tasks)
     if not any(len(a) and len(b) for a, b in zip(mine, theirs, strict=True)):
         return None
@@ -53,7 +53,7 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
     lines = []
     for row in others:
         theirs = _success_strata(groups, row, tasks)
-        found = improvement(groups, reference, row)
+        found = improvement(groups, reference, row, tasks)
         if found is None:
             continue
         p, low, high = found

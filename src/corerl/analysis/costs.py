@@ -3,8 +3,6 @@ machines."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 BASELINE = "Env Dense"
@@ -135,43 +133,61 @@ def wall_split_table(groups) -> list[str]:
     return out
 
 
+MACHINE_KEYS = ("cpu", "simd", "amx", "cpus", "torch")
+"""The machine record's fields that name a kind of machine (``corerl.machine``); older records lack some."""
+
+
 def machine_name(machine: dict) -> str:
-    """A machine record (``summary.json["provenance"]["machine"]``) in words: CPU, SIMD flags, cores, torch."""
-    flags = "+".join(machine.get("simd") or []) or "no listed SIMD"
+    """A machine record (``summary.json["provenance"]["machine"]``) in words: CPU, SIMD flags, CPUs, torch."""
+    flags = "+".join(machine["simd"]) or "no listed SIMD" if "simd" in machine else "SIMD not recorded"
     amx = ", AMX" if machine.get("amx") else ""
     cpu, cpus, torch = (machine.get(key, "?") for key in ("cpu", "cpus", "torch"))
     return f"{cpu} ({flags}{amx}), {cpus} CPUs, torch {torch}"
 
 
+def _kinds(records: list[dict]) -> list[dict]:
+    """The kinds of machine among one run's records: a record agreeing with a fuller one on every field both have
+    (written by a corerl that recorded less) is the same kind."""
+    kinds: list[dict] = []
+    for record in sorted(records, key=lambda m: -sum(k in m for k in MACHINE_KEYS)):
+        if not any(all(kind[k] == record[k] for k in MACHINE_KEYS if k in kind and k in record) for kind in kinds):
+            kinds.append(record)
+    return kinds
+
+
 def machines_table(groups) -> list[str]:
-    """Markdown lines: the machines the runs ran on, read from their provenance (the start and every resume), with
-    the runs of each row that ran there, and the runs that ran on more than one. One machine: a single sentence.
-    Hours and wall splits compare only across runs of one machine; a run resumed on another kind of CPU is also
-    another computation (different matmul kernels), though not a worse one."""
+    """Markdown lines: the kinds of machine (CPU, SIMD flags, AMX, CPUs, torch) the runs ran on, read from their
+    provenance (the start and every resume), with the runs of each row on each, the runs that ran on more than one
+    kind and the runs without a record. One kind for every run: a single sentence. Hours and wall splits compare
+    only across runs of one kind; a run resumed on another CPU is also another computation (other matmul
+    kernels), though not a worse one."""
     where: dict[str, dict[str, int]] = {}  # machine -> row -> runs that ran there
-    moved = []
+    moved, unrecorded = [], 0
     for g in groups:
         for run in g.runs:
             provenance = run["summary"].get("provenance") or {}
             records = [provenance.get("machine"), *(r.get("machine") for r in provenance.get("resumes") or [])]
-            names = list(dict.fromkeys(machine_name(m) for m in records if m))
-            for name in names:
+            kinds = _kinds([m for m in records if m])
+            if not kinds:
+                unrecorded += 1
+            for name in (machine_name(m) for m in kinds) if kinds else ["(no machine recorded)"]:
                 rows = where.setdefault(name, {})
                 rows[g.row] = rows.get(g.row, 0) + 1
-            if len(names) > 1:
-                moved.append(Path(run["dir"]).name)
-    if not where:
+            if len(kinds) > 1:
+                seed = run["summary"].get("seed")
+                moved.append(f"{g.task.split('/')[-1]} {g.row} s{seed}")
+    if not where or unrecorded == sum(len(g.runs) for g in groups):
         return []
     if len(where) == 1:
         return ["", f"**Machine**: every run ran on {next(iter(where))} (its provenance)."]
     out = [
         "",
-        "**Machines** (each run's provenance: where it started and where it resumed; hours and wall splits compare "
-        "only across runs of one machine)",
+        "**Machines** (each run's provenance: the kinds of machine it started and resumed on; hours and wall splits "
+        "compare only across runs of one kind)",
         "",
         "| machine | runs there |",
         "|---|---|",
     ]
     out += [f"| {name} | " + ", ".join(f"{row} {n}" for row, n in rows.items()) + " |" for name, rows in where.items()]
-    out += ["", "Runs on more than one machine: " + (", ".join(sorted(moved)) if moved else "none") + "."]
+    out += ["", "Runs on more than one kind of machine: " + (", ".join(sorted(moved)) if moved else "none") + "."]
     return out

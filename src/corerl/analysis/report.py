@@ -216,8 +216,9 @@ def _steps_text(g: Group) -> str:
 
 def glance_table(groups: list[Group]) -> list[str]:
     """Markdown lines: the report in one table, tasks as rows and the report's rows (methods, CoRe's first) as
-    columns: final evaluation mean ± std over seeds (n), the IQM over the success-metric tasks with its CI, and
-    ``P(CoRe > X)`` with its CI and what it says of the paper's ordering, where CoRe has exactly one row."""
+    columns: final evaluation mean ± std over seeds (n), the IQM over the success-metric tasks with its CI for the
+    rows that ran every one, and for each CoRe row ``P(CoRe > X)`` over the success-metric tasks both ran, with its
+    CI, what it says of the paper's ordering, and how many tasks it covers where that is not all of them."""
     tasks, rows, cells = _cells(groups)
     success = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
     ours = [row for row in rows if any(g.row == row and g.method == REFERENCE for g in groups)]
@@ -227,14 +228,26 @@ def glance_table(groups: list[Group]) -> list[str]:
         s = g.scores()
         return f"{s.mean():.1f} ± {s.std():.1f} ({len(s)})"
 
-    out = [
-        "**At a glance**: final evaluation success % (MetaWorld; episode reward on the deformable tasks), mean ± "
-        "std over seeds (n); the IQM over the MetaWorld tasks [95 % stratified-bootstrap CI], for rows that ran every "
-        f"one; P({REFERENCE} > X) [95 % CI] and the paper's {REFERENCE} > X (the tables below say how)",
-        "",
-        "| task | " + " | ".join(rows) + " |",
-        "|---|" + "---|" * len(rows),
-    ]
+    def p_text(reference: str, row: str) -> str:
+        found = None if row in ours else improvement(groups, reference, row, success)
+        if found is None:
+            return "-"
+        both = sum((reference, t) in cells and (row, t) in cells for t in success)
+        covers = "" if both == len(success) else f" ({both} of {len(success)} tasks)"
+        return f"{found[0]:.2f} [{found[1]:.2f}, {found[2]:.2f}] {ordering(found[1], found[2])}{covers}"
+
+    caption = (
+        "**At a glance**: final evaluation success % (MetaWorld; episode reward on the deformable tasks), mean ± std "
+        "over seeds (n)"
+    )
+    if len(success) > 1:
+        caption += "; the IQM over the MetaWorld tasks [95 % stratified-bootstrap CI], for rows that ran every one"
+    if ours and success:
+        caption += (
+            f"; P({REFERENCE} > X) over the MetaWorld tasks both ran [95 % CI] and what it says of the paper's "
+            f"{REFERENCE} > X (the tables below say how)"
+        )
+    out = [caption, "", "| task | " + " | ".join(rows) + " |", "|---|" + "---|" * len(rows)]
     for task in tasks:
         line = [cell(cells[(row, task)]) if (row, task) in cells else "-" for row in rows]
         out.append(f"| {task.split('/')[-1]} | " + " | ".join(line) + " |")
@@ -244,13 +257,10 @@ def glance_table(groups: list[Group]) -> list[str]:
             strata = [cells[(row, t)].scores() for t in success if (row, t) in cells]
             iqms.append(_ci_text(np.concatenate(strata), strata) if len(strata) == len(success) else "-")
         out.append("| MetaWorld IQM | " + " | ".join(iqms) + " |")
-    if len(ours) == 1:
-        texts = []
-        for row in rows:
-            found = None if row == ours[0] else improvement(groups, ours[0], row)
-            texts.append("-" if found is None else f"{found[0]:.2f} [{found[1]:.2f}, {found[2]:.2f}] "
-                         f"{ordering(found[1], found[2])}")  # fmt: skip
-        out.append(f"| P({REFERENCE} > X) | " + " | ".join(texts) + " |")
+    if success:
+        out += [
+            f"| P({reference} > X) | " + " | ".join(p_text(reference, row) for row in rows) + " |" for reference in ours
+        ]
     return out + [""]
 
 
