@@ -21,7 +21,8 @@ def _success_strata(groups, row: str, tasks: list[str]) -> list[np.ndarray]:
     return [cells[(row, t)].scores() if (row, t) in cells else np.array([]) for t in tasks]
 
 
-def _success_tasks(groups) -> list[str]:
+def success_tasks(groups) -> list[str]:
+    """The tasks of the groups whose runs are scored by success (MetaWorld), in the groups' order."""
     return list(dict.fromkeys(g.task for g in groups if g.metric == "success"))
 
 
@@ -29,7 +30,7 @@ def improvement_table(groups, reference: str = REFERENCE) -> list[str]:
     """Markdown lines: ``P(R > X)`` with its 95 % CI for each row ``R`` of method ``reference`` (one per setting
     that splits it) and every row ``X`` of another method, over the success-metric tasks both ran; no lines when
     ``reference`` has no such run or no other row shares a task with it."""
-    tasks = _success_tasks(groups)
+    tasks = success_tasks(groups)
     rows = list(dict.fromkeys(g.row for g in groups if g.task in tasks))
     ours = list(dict.fromkeys(g.row for g in groups if g.task in tasks and g.method == reference))
     out: list[str] = []
@@ -41,7 +42,7 @@ def improvement_table(groups, reference: str = REFERENCE) -> list[str]:
 def improvement(groups, reference: str, row: str, tasks: list[str] | None = None) -> tuple[float, float, float] | None:
     """``P(reference > row)`` and its 95 % CI over the success-metric tasks (or ``tasks``) both rows ran (rows as
     the report names them); None when they share no such task."""
-    tasks = _success_tasks(groups) if tasks is None else tasks
+    tasks = success_tasks(groups) if tasks is None else tasks
     mine, theirs = _success_strata(groups, reference, tasks), _success_strata(groups, row, tasks)
     if not any(len(a) and len(b) for a, b in zip(mine, theirs, strict=True)):
         return None
@@ -95,7 +96,7 @@ def ordering(low: float, high: float) -> str:
 def profile_plot(groups, path: Path) -> Path | None:
     """Performance profiles of the rows over the success-metric tasks (each task weighs the same), with 95 %
     stratified-bootstrap bands; None (no file) when no run has a success metric."""
-    tasks = _success_tasks(groups)
+    tasks = success_tasks(groups)
     rows = list(dict.fromkeys(g.row for g in groups if g.task in tasks))
     if not rows:
         return None

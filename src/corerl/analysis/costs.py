@@ -176,7 +176,7 @@ def machines_table(groups) -> list[str]:
             if len(kinds) > 1:
                 seed = run["summary"].get("seed")
                 moved.append(f"{g.task.split('/')[-1]} {g.row} s{seed}")
-    if not where or unrecorded == sum(len(g.runs) for g in groups):
+    if unrecorded == sum(len(g.runs) for g in groups):  # no run has a record (or there is no run)
         return []
     if len(where) == 1:
         return ["", f"**Machine**: every run ran on {next(iter(where))} (its provenance)."]

@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.analysis.comparisons import REFERENCE, improvement, improvement_table, label_truth_table, ordering
+from corerl.analysis.comparisons import (
+    REFERENCE,
+    improvement,
+    improvement_table,
+    label_truth_table,
+    ordering,
+    success_tasks,
+)
 from corerl.analysis.costs import fc_table, machines_table, wall_split_table
 from corerl.analysis.figures import save_figure
 from corerl.analysis.measures import labels_visible_table, reward_quality_table
@@ -197,6 +204,12 @@ def _line(row: str, tasks: list[str], cells: dict, text) -> list[str]:
     return [row] + [text(cells[(row, task)]) if (row, task) in cells else "-" for task in tasks]
 
 
+def _pooled_strata(row: str, cells: dict, tasks: list[str]) -> list[np.ndarray] | None:
+    """The row's final scores per task of ``tasks`` (the strata of an IQM over them), None unless it ran every one."""
+    strata = [cells[(row, t)].scores() for t in tasks if (row, t) in cells]
+    return strata if len(strata) == len(tasks) else None
+
+
 def _score_text(g: Group) -> str:
     s = g.scores()
     return f"{s.mean():.1f} ± {s.std():.1f} (n={len(s)}); IQM {_ci_text(s)}"
@@ -220,7 +233,7 @@ def glance_table(groups: list[Group]) -> list[str]:
     rows that ran every one, and for each CoRe row ``P(CoRe > X)`` over the success-metric tasks both ran, with its
     CI, what it says of the paper's ordering, and how many tasks it covers where that is not all of them."""
     tasks, rows, cells = _cells(groups)
-    success = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
+    success = success_tasks(groups)
     ours = [row for row in rows if any(g.row == row and g.method == REFERENCE for g in groups)]
     rows = ours + [row for row in rows if row not in ours]
 
@@ -252,10 +265,8 @@ def glance_table(groups: list[Group]) -> list[str]:
         line = [cell(cells[(row, task)]) if (row, task) in cells else "-" for row in rows]
         out.append(f"| {task.split('/')[-1]} | " + " | ".join(line) + " |")
     if len(success) > 1:
-        iqms = []
-        for row in rows:
-            strata = [cells[(row, t)].scores() for t in success if (row, t) in cells]
-            iqms.append(_ci_text(np.concatenate(strata), strata) if len(strata) == len(success) else "-")
+        pooled = [_pooled_strata(row, cells, success) for row in rows]
+        iqms = ["-" if strata is None else _ci_text(np.concatenate(strata), strata) for strata in pooled]
         out.append("| MetaWorld IQM | " + " | ".join(iqms) + " |")
     if success:
         out += [
@@ -269,8 +280,8 @@ def tables(groups: list[Group]) -> str:
     and Table 4, then one row per run."""
     tasks, rows, cells = _cells(groups)
     short = [t.split("/")[-1] for t in tasks]
-    success_tasks = [t for t in tasks if any(g.task == t and g.metric == "success" for g in groups)]
-    aggregate = len(success_tasks) > 1
+    success = success_tasks(groups)
+    aggregate = len(success) > 1
     head = "| method | " + " | ".join(short) + (" | MetaWorld IQM [95% CI] |" if aggregate else " |")
     bar = "|---|" + "---|" * (len(tasks) + aggregate)
     out = [
@@ -284,10 +295,11 @@ def tables(groups: list[Group]) -> str:
     for row in rows:
         line = _line(row, tasks, cells, _score_text)
         if aggregate:
-            strata = [cells[(row, t)].scores() for t in success_tasks if (row, t) in cells]
-            n = sum(len(s) for s in strata)
-            complete = len(strata) == len(success_tasks)
-            line.append(f"{_ci_text(np.concatenate(strata), strata)} (n={n})" if complete else "- (not every task)")
+            strata = _pooled_strata(row, cells, success)
+            n = sum(len(s) for s in strata or [])
+            line.append(
+                "- (not every task)" if strata is None else f"{_ci_text(np.concatenate(strata), strata)} (n={n})"
+            )
         out.append("| " + " | ".join(line) + " |")
     out += improvement_table(groups)
     out += [
