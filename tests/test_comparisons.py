@@ -29,6 +29,28 @@ def test_an_interval_decides_the_papers_ordering_only_when_it_excludes_one_half(
     assert ordering(0.1, 0.49) == "reversed"
     assert [ordering(0.5, 0.9), ordering(0.2, 0.5), ordering(0.3, 0.7)] == ["not resolved"] * 3
     assert ordering(0.5, 0.5) == "tied"
+    # a verdict needs 3 runs a cell: one run each gives [p, p], an interval that excludes 0.5 by construction
+    assert [ordering(1.0, 1.0, 1), ordering(0.6, 0.9, 2), ordering(0.5, 0.5, 0)] == ["too few runs"] * 3
+    assert ordering(0.6, 0.9, 3) == "holds"
+
+
+def test_the_fewest_runs_counts_only_the_tasks_both_rows_ran(tmp_path):
+    from corerl.analysis.comparisons import fewest_runs
+    from corerl.analysis.report import group_runs, load_runs
+
+    def load_groups(folders):
+        return group_runs(load_runs(folders))[0]
+
+    for seed in range(3):
+        _finished_run(tmp_path / f"a_core_{seed}", "metaworld/drawer-open", "core", "CoRe", seed, 1.0)
+        _finished_run(tmp_path / f"a_frm_{seed}", "metaworld/drawer-open", "frm", "FRM", seed, 0.0)
+    _finished_run(tmp_path / "b_core_0", "metaworld/button-press", "core", "CoRe", 0, 1.0)  # FRM never ran it
+    groups = load_groups([tmp_path])
+    assert fewest_runs(groups, "CoRe", "FRM") == 3
+    _finished_run(tmp_path / "b_frm_0", "metaworld/button-press", "frm", "FRM", 0, 0.0)
+    _finished_run(tmp_path / "b_frm_1", "metaworld/button-press", "frm", "FRM", 1, 0.0)
+    assert fewest_runs(load_groups([tmp_path]), "CoRe", "FRM") == 1  # button-press: CoRe 1, FRM 2
+    assert fewest_runs(groups, "CoRe", "RRM") == 0
 
 
 def test_probability_of_improvement_is_antisymmetric_and_its_interval_covers_the_truth():

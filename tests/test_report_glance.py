@@ -44,10 +44,12 @@ def test_the_first_table_holds_each_cell_the_iqm_over_tasks_and_p_core_over_each
         r"\| MetaWorld IQM \| ([\d.]+) \[[\d.]+, [\d.]+\] \| ([\d.]+) \[[\d.]+, [\d.]+\] \| - \|", rows[2]
     )
     assert iqm and (float(iqm.group(1)), float(iqm.group(2))) == (63.3, 40.0)
-    # P(CoRe > Env Dense): drawer-open 9/9 pairs in every resample (60 > 40), button-press all ties 0.5: mean 0.75.
+    # P(CoRe > Env Dense): drawer-open 9/9 pairs in every resample (60 > 40), button-press all ties 0.5: mean 0.75;
+    # an interval above 0.5, but CoRe has 2 runs on button-press: no verdict.
     # P(CoRe > FRM): drawer-open only, 6 of 9 pairs; a resample of CoRe's runs can be all 60 % or all 100 %.
     p = re.fullmatch(
-        r"\| P\(CoRe > X\) \| - \| 0\.75 \[0\.75, 0\.75\] holds \| 0\.67 \[([\d.]+), ([\d.]+)\] (.+) \|", rows[3]
+        r"\| P\(CoRe > X\) \| - \| 0\.75 \[0\.75, 0\.75\] too few runs \| 0\.67 \[([\d.]+), ([\d.]+)\] (.+) \|",
+        rows[3],
     )
     assert p and float(p.group(1)) < 0.5 < float(p.group(2)) and p.group(3) == "not resolved (1 of 2 tasks)"
     assert len(rows) == 4
@@ -75,7 +77,7 @@ def test_a_deformable_task_is_a_row_of_rewards_outside_the_iqm_and_p_and_a_split
     assert "| fold-cloth | 800.0 ± 100.0 (2) | - |" in rows
     assert [r for r in rows if not r.startswith("| fold-cloth")] == plain[2:]  # the IQM and P rows unchanged
     assert "| MetaWorld IQM | 100.0 [100.0, 100.0] | 0.0 [0.0, 0.0] |" in rows
-    assert "| P(CoRe > X) | - | 1.00 [1.00, 1.00] holds |" in rows
+    assert "| P(CoRe > X) | - | 1.00 [1.00, 1.00] too few runs |" in rows  # 2 runs a cell
     # CoRe split in two rows by a setting: each gets its own P row, and neither is compared with the other
     for name, task, kl_weight in [
         ("a_core_0", a, 0.0),
@@ -96,4 +98,4 @@ def test_a_deformable_task_is_a_row_of_rewards_outside_the_iqm_and_p_and_a_split
         "| P(CoRe (rrm.kl_weight=5.0) > X)",
     ]
     assert all(r.split(" | ")[1:3] == ["-", "-"] for r in p_rows), p_rows  # not compared with each other
-    assert p_rows[0].endswith("| 1.00 [1.00, 1.00] holds (1 of 2 tasks) |")  # drawer-open only
+    assert p_rows[0].endswith("| 1.00 [1.00, 1.00] too few runs (1 of 2 tasks) |")  # drawer-open only, 1 run

@@ -14,6 +14,10 @@ REFERENCE = "CoRe"
 """The method (its paper row) every other row is compared with in ``P(X > Y)``."""
 SUCCESS_LEVELS = np.linspace(0.0, 100.0, 101)
 """The success levels (%) of the performance profile."""
+MIN_RUNS = 3
+"""The fewest runs (seeds) each of two rows needs on every task they share before the report says what ``P(R > X)``
+says of the paper's ordering: below it a bootstrap over one or two runs gives an interval that can exclude 0.5 by
+construction (one run each: always [p, p])."""
 
 
 def _success_strata(groups, row: str, tasks: list[str]) -> list[np.ndarray]:
@@ -49,6 +53,14 @@ def improvement(groups, reference: str, row: str, tasks: list[str] | None = None
     return probability_of_improvement(mine, theirs)
 
 
+def fewest_runs(groups, reference: str, row: str, tasks: list[str] | None = None) -> int:
+    """The smallest number of runs either row has on a task (of the success-metric tasks, or ``tasks``) both ran;
+    0 when they share none."""
+    tasks = success_tasks(groups) if tasks is None else tasks
+    pairs = zip(_success_strata(groups, reference, tasks), _success_strata(groups, row, tasks), strict=True)
+    return min((min(len(a), len(b)) for a, b in pairs if len(a) and len(b)), default=0)
+
+
 def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -> list[str]:
     mine = _success_strata(groups, reference, tasks)
     lines = []
@@ -63,7 +75,8 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
             for t, a, b in zip(tasks, mine, theirs, strict=True)
             if len(a) and len(b)
         ]
-        lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {ordering(low, high)} | {', '.join(per_task)} |")
+        verdict = ordering(low, high, fewest_runs(groups, reference, row, tasks))
+        lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {verdict} | {', '.join(per_task)} |")
     if not lines:
         return []
     return [
@@ -72,7 +85,8 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
         "final success exceeds a random run of X (ties count one half), averaged over the tasks both ran; 95 % "
         "stratified-bootstrap CI (rliable's `probability_of_improvement`). The paper reports CoRe above each X: "
         "*holds* when the CI lies above 0.5, *reversed* when below, *tied* when every bootstrap sample "
-        "is exactly 0.5 (e.g. every pair of runs equal), *not resolved* when the CI holds 0.5; then each task's P",
+        "is exactly 0.5 (e.g. every pair of runs equal), *not resolved* when the CI holds 0.5, *too few runs* when "
+        f"either has fewer than {MIN_RUNS} on a task both ran (whatever the CI); then each task's P",
         "",
         f"| X | P({reference} > X) [95% CI] | {reference} > X | per task |",
         "|---|---|---|---|",
@@ -80,10 +94,13 @@ def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -
     ]
 
 
-def ordering(low: float, high: float) -> str:
-    """What a CI of ``P(R > X)`` says of the claim R > X: ``holds`` (above 0.5), ``reversed`` (below), ``tied``
-    (exactly 0.5 in every bootstrap sample, as when every pair of runs is equal, e.g. all at 0 %) or ``not
-    resolved`` (it holds 0.5)."""
+def ordering(low: float, high: float, runs: int | None = None) -> str:
+    """What a CI of ``P(R > X)`` says of the claim R > X: ``too few runs`` when ``runs`` (the fewest either row has
+    on a task both ran, :func:`fewest_runs`) is below :data:`MIN_RUNS`, else ``holds`` (above 0.5), ``reversed``
+    (below), ``tied`` (exactly 0.5 in every bootstrap sample, as when every pair of runs is equal, e.g. all at 0 %)
+    or ``not resolved`` (it holds 0.5)."""
+    if runs is not None and runs < MIN_RUNS:
+        return "too few runs"
     if low == high == 0.5:
         return "tied"
     if low > 0.5:

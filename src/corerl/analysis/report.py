@@ -17,6 +17,7 @@ import numpy as np
 
 from corerl.analysis.comparisons import (
     REFERENCE,
+    fewest_runs,
     improvement,
     improvement_table,
     label_truth_table,
@@ -247,7 +248,8 @@ def glance_table(groups: list[Group]) -> list[str]:
             return "-"
         both = sum((reference, t) in cells and (row, t) in cells for t in success)
         covers = "" if both == len(success) else f" ({both} of {len(success)} tasks)"
-        return f"{found[0]:.2f} [{found[1]:.2f}, {found[2]:.2f}] {ordering(found[1], found[2])}{covers}"
+        verdict = ordering(found[1], found[2], fewest_runs(groups, reference, row, success))
+        return f"{found[0]:.2f} [{found[1]:.2f}, {found[2]:.2f}] {verdict}{covers}"
 
     caption = (
         "**At a glance**: final evaluation success % (MetaWorld; episode reward on the deformable tasks), mean ± std "
