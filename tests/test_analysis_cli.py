@@ -174,7 +174,12 @@ def test_report_renders_table_and_png(tmp_path, capsys):
         Trainer(config, tmp_path / "runs" / f"s{seed}").run()
     assert main(["report", str(tmp_path / "runs")]) == 0
     out = capsys.readouterr().out
-    assert "| Env Dense |" in out and "(n=2)" in out
+    finals = [
+        100 * json.loads((tmp_path / "runs" / f"s{s}" / "summary.json").read_text())["final_eval_success"]
+        for s in (0, 1)
+    ]
+    mean, std = sum(finals) / 2, abs(finals[0] - finals[1]) / 2  # the population std of two values
+    assert f"| Env Dense | {mean:.1f} ± {std:.1f} (n=2); IQM {mean:.1f} [" in out
     assert (tmp_path / "runs" / "report.png").stat().st_size > 10_000
 
 

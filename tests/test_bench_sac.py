@@ -79,7 +79,9 @@ def test_update_flops_of_the_paper_networks_counted_by_hand():
     assert 1.11e9 < sum(flops.values()) < 1.13e9  # 1.21 GFLOP before the critics skipped work (0.2.x)
 
 
-def test_a_clock_on_the_fused_update_times_every_part_and_none_costs_nothing_extra():
+def test_a_clock_on_the_fused_update_times_every_part_and_none_costs_nothing_extra(monkeypatch):
+    import time
+
     import torch
 
     from corerl.config import SACConfig
@@ -91,10 +93,13 @@ def test_a_clock_on_the_fused_update_times_every_part_and_none_costs_nothing_ext
     g = torch.Generator().manual_seed(1)
     batch = Batch(torch.randn(8, 5, generator=g), torch.rand(8, 2, generator=g), torch.randn(8, generator=g),
                   torch.randn(8, 5, generator=g), torch.ones(8), torch.arange(8))  # fmt: skip
+    reads, perf_counter = [], time.perf_counter
+    monkeypatch.setattr(time, "perf_counter", lambda: reads.append(1) or perf_counter())
     sac.update(batch)
-    assert sac._fused.clock is None
+    assert sac._fused.clock is None and reads == []  # no clock: not one read of the timer
     sac._fused.clock = split = WallSplit()
     sac.update(batch)
+    assert len(reads) >= 2 * 7  # a start and an end per timed part
     expected = {"actor forward", "target forward", "critic forward", "critic backward", "actor backward", "adam"}
     assert set(split.seconds) == expected | {"target update"}
     assert all(v > 0 for v in split.seconds.values())

@@ -69,7 +69,7 @@ def test_performance_profile_is_the_fraction_of_runs_above_each_level_with_each_
     taus = [0, 49, 99, 100]
     point, low, high = performance_profile([[0, 50, 100], [100, 100, 100]], taus, reps=500)
     np.testing.assert_allclose(point, [(2 / 3 + 1) / 2, (2 / 3 + 1) / 2, (1 / 3 + 1) / 2, 0.0])
-    np.testing.assert_allclose(low[-1], 0.0) and np.testing.assert_allclose(high[-1], 0.0)
+    assert low[-1] == 0.0 and high[-1] == 0.0  # no run is above 100 % in any replicate
     assert np.all(low <= point) and np.all(point <= high) and np.all(high <= 1.0)
     assert low[0] >= 0.5  # the second task is above every level below 100 in every replicate
 

@@ -69,12 +69,17 @@ def test_core_with_vlm_teacher_and_llm_proposer(server, tmp_path, monkeypatch):
             "task": "metaworld/drawer-open",
             "method": "core",
             "steps": 1000,
-            "teacher": {"teacher": "vlm", "provider": provider(server)},
-            "frm": {"proposer": "llm", "provider": provider(server)},
+            "teacher": {"teacher": "vlm", "provider": provider(server, api_key_env="FAKE_VLM_KEY")},
+            "frm": {"proposer": "llm", "provider": provider(server, api_key_env="FAKE_VLM_KEY")},
         },
     )
     summary = Trainer(config, tmp_path / "run").run()
     assert summary["teacher"] == "vlm:fake-model" and summary["offline_stand_ins"] == []
+    # the key reaches the server on every request and no byte of the run folder
+    sent = [{k.lower(): v for k, v in h.items()}.get("authorization") for h in server.headers]
+    assert len(sent) == len(server.requests) > 10 and set(sent) == {f"Bearer {secret}"}
+    files = [f for f in (tmp_path / "run").rglob("*") if f.is_file()]
+    assert len(files) > 10 and not [f for f in files if secret.encode() in f.read_bytes()]
     stage1 = [
         r
         for r in server.requests

@@ -84,8 +84,10 @@ def test_core_seed1_reproduces_its_measured_button_press_curve(tmp_path):
 
 
 @pytest.mark.slow
-def test_corerl_sac_seed2_learns_drawer_open_as_well_as_sb3_sac(tmp_path):
-    """Pinned seed (one seed, both learners): corerl's best success is at least SB3's less 0.1."""
+def test_corerl_sac_seed2_reproduces_reaching_80pct_on_drawer_open_beside_sb3(tmp_path):
+    """Pinned seed (reproducibility, not learning; one seed, both learners): corerl's SAC seed 2 reaches 80 % within
+    200k steps, and no less than SB3's best less 0.1 (SB3's seed 2 stayed at 0 % to 100k, docs/results.md). Which
+    learner learns better is `corerl bench learning` over seeds, not this test."""
     pytest.importorskip("stable_baselines3")  # `make test-all` installs the bench extra
     from corerl.bench import bench_learning
 

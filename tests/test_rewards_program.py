@@ -59,10 +59,14 @@ def test_batch_equals_per_transition_loop(source, mode):
 
 def test_large_batches_are_chunked():
     program = compile_reward_program(GOOD, SandboxLimits(chunk=1000))
+    sizes, call = [], program._call
+    program._call = lambda o, a, t: (sizes.append(len(o)), call(o, a, t))[1]
     obs, act, target = batch(2500)
     total, _ = program(obs, act, target)
     ref, _ = loop_reference(GOOD, obs, act, target)
     np.testing.assert_allclose(total, ref, rtol=1e-9)
+    assert sizes == [1000, 1000, 500]  # three calls to the sandbox, in order
+    program.close()
 
 
 def test_extraction_takes_last_python_block_defining_the_function():

@@ -394,6 +394,15 @@ def test_report_of_a_sweep_gives_n_2_per_cell_with_a_ci(reference_sweep, tmp_pat
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| RRM |")]
     assert rows and rows[0].count("(n=2)") == 2 and "IQM" in rows[0] and "[" in rows[0]
+    for task in ("drawer-open", "button-press"):  # each cell: mean ± population std of the trials' summaries
+        finals = [
+            100
+            * json.loads((reference_sweep / f"metaworld-{task}_rrm_s{seed}" / "summary.json").read_text())[
+                "final_eval_success"
+            ]
+            for seed in (0, 1)
+        ]
+        assert f"| {sum(finals) / 2:.1f} ± {abs(finals[0] - finals[1]) / 2:.1f} (n=2); IQM " in rows[0]
     assert "| RRM | 4 | 12 |" in out  # Table 3: 4 runs, 12 labels each
     with (tmp_path / "r" / "report.csv").open(newline="") as f:
         table = list(csv.DictReader(f))
