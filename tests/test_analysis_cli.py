@@ -61,6 +61,13 @@ def test_frm_prints_every_search(capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert out.count("search ") == 2 and "F_p" in out and "def reward_function" in out
+    seen: dict[str, float] = {}  # every candidate's F_p so far, by id: the best is the highest (ties: the incumbent)
+    for search in out.split("search ")[1:]:
+        best, best_fp = re.match(r"\d+: best (\w+) F_p ([\d.]+)", search).groups()
+        scored = {cid: float(fp) for cid, fp in re.findall(r"\n  (\w+) F_p ([\d.]+)", search)}
+        assert scored and all(0.0 <= fp <= 1.0 for fp in scored.values())  # a share of labels predicted
+        seen |= scored
+        assert seen[best] == float(best_fp) == max(seen.values())
 
 
 @pytest.fixture
@@ -121,6 +128,9 @@ def test_rrm_prints_rho_per_alpha(short_episodes, capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "alpha 5:" in out and "alpha 0:" in out
+    found = re.findall(r"alpha (\d): .* trajectories (-?[\d.]+) \(train accuracy ([\d.]+)", out)
+    assert sorted(a for a, _, _ in found) == ["0", "5"]
+    assert all(-1.0 <= float(rho) <= 1.0 and 0.0 <= float(acc) <= 1.0 for _, rho, acc in found)
     assert out.count("after 2 training sessions") == 2  # 40 labels, a session of 20 each, as in a run
     assert "reward learner: 48 px frames, --rrm.max-epochs 1\n" in out  # only what differs from the defaults
 

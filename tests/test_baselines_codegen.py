@@ -167,5 +167,25 @@ def test_clip_score_runs_on_a_random_tiny_clip(tmp_path):
     col = trainer.buffer.reward_index("clip")
     rewards = trainer.buffer.rewards[: trainer.buffer.size, col]
     assert (rewards.abs() <= 1 + 1e-5).all() and rewards.std() > 0  # cosine similarities, not a constant
-    expected = trainer.modules["clip_score"].source(np.arange(5))
-    assert np.allclose(rewards[:5].numpy(), expected, atol=1e-5)  # the stored reward is the frames' CLIP score
+    # the stored reward is the frames' CLIP score (baseline weight 0: the cosine of frame and task text), computed
+    # here with transformers itself on the same frames, re-rendered from the buffer's simulator states at
+    # the configured size (the tiny model's 32 px)
+    import torch
+    from transformers import CLIPModel, CLIPProcessor
+
+    clip = CLIPModel.from_pretrained(model, local_files_only=True).eval()
+    processor = CLIPProcessor.from_pretrained(model, local_files_only=True)
+    size = trainer.config.clip_score.image_size
+    buf, rows = trainer.buffer, np.array([0, 1, 300, 600, 999])  # frames that differ
+    frames = [
+        trainer.renderer().render_state(sim, buf.episode_states.get(int(buf.episode[i])), size)
+        for i, sim in zip(rows, buf.sim_states[rows], strict=True)
+    ]
+    with torch.no_grad():
+        image = clip.get_image_features(**processor(images=frames, return_tensors="pt"))
+        text = clip.get_text_features(
+            **processor(text=[trainer.spec.description], return_tensors="pt", padding=True, truncation=True)
+        )
+    image, text = (getattr(x, "pooler_output", x) for x in (image, text))  # transformers 5 wraps them
+    cosine = torch.nn.functional.cosine_similarity(image, text, dim=-1).numpy()
+    assert np.allclose(rewards[rows].numpy(), cosine, atol=1e-5) and np.ptp(cosine) > 0

@@ -176,7 +176,7 @@ def test_frames_hide_the_picker_and_rerender_exactly(name):
     assert start.shape == goal.shape == (64, 64, 3) and not np.array_equal(start, goal)
 
 
-def test_env_dense_trains_on_the_rope(tmp_path):
+def test_env_dense_runs_on_the_rope_and_its_final_evaluation_replays_from_the_checkpoint(tmp_path):
     run = tmp_path / "rope"
     code = main(
         ["train", "--preset", "rope-water", "--task", "deformable/straighten-rope", "--method", "env-dense",

@@ -69,8 +69,12 @@ def test_training_learns_to_prefer_more_progress():
     model = ResidualRewardModel(members=2, frame_size=48, batch_size=16, max_epochs=60, seed=0, lr=1e-3)
     stats = model.train(items)
     assert stats["pairs"] == 64 and stats["accuracy"] > 0.9
-    low, high = model.reward(np.stack([_segment(0.1).frames[0], _segment(0.9).frames[0]]))
-    assert high > low
+    # frames at 11 levels spread over the range (not the training pairs): their rewards rank with the brightness
+    from scipy.stats import spearmanr
+
+    levels = np.linspace(0.03, 0.97, 11)
+    rewards = model.reward(np.stack([_segment(level).frames[0] for level in levels]))
+    assert spearmanr(levels, rewards).statistic > 0.9 and rewards[-1] > rewards[0]
 
 
 def test_store_persists_every_label_and_survives_reopen(tmp_path):
