@@ -27,6 +27,7 @@ from corerl.analysis.comparisons import (
 from corerl.analysis.costs import fc_table, machines_table, wall_split_table
 from corerl.analysis.figures import save_figure
 from corerl.analysis.measures import labels_visible_table, reward_quality_table
+from corerl.analysis.paper import paper_table
 from corerl.analysis.parts import reward_parts_table
 from corerl.analysis.stats import iqm, stratified_bootstrap_ci
 from corerl.errors import CheckpointError
@@ -304,6 +305,7 @@ def tables(groups: list[Group]) -> str:
             )
         out.append("| " + " | ".join(line) + " |")
     out += improvement_table(groups)
+    out += paper_table(groups)
     out += [
         "",
         "**Final evaluation: task progress** (ground truth, 0 to 1: mean over the evaluation's episodes of the "
