@@ -316,7 +316,7 @@ def test_video_labeler_never_turns_failures_into_labels(vlm_setup, tmp_path):
 
 
 @pytest.mark.slow
-def test_simulated_vlm_mean_over_the_7_metaworld_tasks_stays_near_the_papers_fig5():
+def test_simulated_vlm_mean_over_the_7_metaworld_tasks_is_fig5s_but_no_preference_pinned_at_37():
     """The calibration of docs/offline-stand-ins.md: `corerl teacher-stats` settings (400 pairs, 20 episodes, seed 0)
     on the 7 MetaWorld tasks average to Fig. 5 (51.5 / 15.0 / 33.5 %, rho 0.48) within 3 points and 0.1, while the
     tasks themselves spread (their shares are not forced). No preference is the exception, pinned at its measured

@@ -33,7 +33,8 @@ def test_the_first_table_holds_each_cell_the_iqm_over_tasks_and_p_core_over_each
     for seed in range(2):
         _run(tmp_path / f"b_core_{seed}", b, "core", "CoRe", seed, 0.5)
     assert main(["report", str(tmp_path)]) == 0
-    head, bar, *rows = _glance(capsys.readouterr().out)
+    out = capsys.readouterr().out
+    head, bar, *rows = _glance(out)
     assert head.split(" | ")[1:] == ["CoRe", "Env Dense", "FRM |"]  # CoRe's column first
     assert rows[:2] == [
         "| drawer-open | 80.0 ± 16.3 (3) | 20.0 ± 16.3 (3) | 70.0 ± 0.0 (3) |",  # population std: sqrt(800 / 3)
@@ -53,6 +54,7 @@ def test_the_first_table_holds_each_cell_the_iqm_over_tasks_and_p_core_over_each
     )
     assert p and float(p.group(1)) < 0.5 < float(p.group(2)) and p.group(3) == "not resolved (1 of 2 tasks)"
     assert len(rows) == 4
+    assert "| Env Dense | 0.75 [0.75, 0.75] | too few runs | drawer-open 1.00, button-press 0.50 |" in out  # P table
 
 
 def test_a_deformable_task_is_a_row_of_rewards_outside_the_iqm_and_p_and_a_split_core_gets_a_p_row_each(

@@ -16,8 +16,8 @@ SUCCESS_LEVELS = np.linspace(0.0, 100.0, 101)
 """The success levels (%) of the performance profile."""
 MIN_RUNS = 3
 """The fewest runs (seeds) each of two rows needs on every task they share before the report says what ``P(R > X)``
-says of the paper's ordering: below it a bootstrap over one or two runs gives an interval that can exclude 0.5 by
-construction (one run each: always [p, p])."""
+says of the paper's ordering: a minimum, not a guarantee. With one run each the bootstrap interval is always the point
+[p, p], which excludes 0.5 whenever the two runs differ; three runs each that all separate still give [1, 1]."""
 
 
 def _success_strata(groups, row: str, tasks: list[str]) -> list[np.ndarray]:

@@ -50,44 +50,50 @@ _BY_METHOD = {
 }
 
 
-def paper_row(method: str, config: dict) -> str | None:
-    """The paper row a run of ``method`` with ``config`` (its ``config.json``) reproduces, None where the paper has
-    none (``frm-fused``, or ``frm`` with a number of refinements the paper did not run)."""
+def paper_row(run: dict) -> str | None:
+    """The paper row a run (its ``summary`` and ``config``) reproduces, None where the paper has none
+    (``frm-fused``, or ``frm`` with a number of refinements the paper did not run). ``frm`` is FRM^I for the I
+    refinements it ran (``summary.json``'s ``formal_searches`` less one; the config's ``frm.searches`` where an older
+    summary lacks it; None where neither says)."""
+    method = run["summary"]["method"]
     if method == "frm":
-        row = f"FRM^{int(config.get('frm', {}).get('searches', 5)) - 1}"
+        searches = run["summary"].get("formal_searches") or run["config"].get("frm", {}).get("searches")
+        row = None if searches is None else f"FRM^{int(searches) - 1}"
         return row if row in PAPER_SUCCESS else None
     return _BY_METHOD.get(method)
 
 
 def paper_table(groups) -> list[str]:
     """Markdown lines: each MetaWorld cell's final success (mean, n) beside the paper's value for the same row and
-    task; the mean over the tasks a row ran, ours and the paper's; and for each other row X, CoRe's mean minus X's
-    over the tasks both ran, ours and the paper's (the size of the paper's CoRe > X on these tasks, 0 where it ties).
-    No lines without such a cell."""
+    task; the mean over the tasks a row ran, ours and the paper's; and for each row X that is not CoRe, the first
+    CoRe row's mean less X's over the tasks both ran, ours and the paper's (the size of the paper's CoRe > X on these
+    tasks: 0 where it ties, negative where X is above). No lines without such a cell."""
     tasks = [t for t in dict.fromkeys(g.task for g in groups) if t in PAPER_SUCCESS["CoRe"]]
     cells = {(g.row, g.task): g for g in groups if g.task in tasks}
     rows = list(dict.fromkeys(row for row, _ in cells))
     if not rows:
         return []
-    method = {row: cells[(row, t)].runs[0] for row, t in cells}
-    theirs_row = {row: paper_row(run["summary"]["method"], run["config"]) for row, run in method.items()}
-    core = next((row for row in rows if theirs_row[row] == "CoRe"), None)
+    theirs = {key: paper_row(g.runs[0]) for key, g in cells.items()}  # per cell: a row's settings may vary by task
+    core = next((row for (row, _task), name in theirs.items() if name == "CoRe"), None)
     steps = sorted({int(r["summary"].get("steps", 0)) for g in cells.values() for r in g.runs})
 
     def means(row: str, among: list[str]) -> tuple[float, float | None]:
         ours = float(np.mean([cells[(row, t)].scores().mean() for t in among]))
-        paper = theirs_row[row] and float(np.mean([PAPER_SUCCESS[theirs_row[row]][t] for t in among]))
+        known = [theirs[(row, t)] for t in among]
+        paper = (
+            None if None in known else float(np.mean([PAPER_SUCCESS[k][t] for k, t in zip(known, among, strict=True)]))
+        )
         return ours, paper
 
-    def text(ours: float, paper: float | None) -> str:
-        return f"{ours:.1f} / " + ("-" if paper is None else f"{paper:.1f}")
+    def text(ours: float, paper: float | None, sign: str = "") -> str:
+        return f"{ours:{sign}.1f} / " + ("-" if paper is None else f"{paper:{sign}.1f}")
 
     out = [
         "",
         f"**Beside the paper** (Tables 1 and 2: final success % at {PAPER_STEPS:,} steps, a real LLM and VLM, the "
         f"mean of 3 runs); here runs of {', '.join(f'{s:,}' for s in steps)} steps: ours mean (n) / the paper's, "
-        "the mean over the tasks the row ran, and CoRe's mean less the row's over the tasks both ran (the paper's "
-        "CoRe > X on these tasks is its last number; 0 is a tie)",
+        f"the mean over the tasks the row ran, and {core or 'CoRe'}'s mean less the row's over the tasks both ran "
+        "(the last number is the paper's CoRe > X on these tasks: 0 where it ties, negative where X is above)",
         "",
         "| method | paper row | " + " | ".join(t.split("/")[-1] for t in tasks) + " | mean of its tasks | CoRe − X |",
         "|---|---|" + "---|" * (len(tasks) + 2),
@@ -96,19 +102,20 @@ def paper_table(groups) -> list[str]:
         ran = [t for t in tasks if (row, t) in cells]
         line = []
         for task in tasks:
-            if (row, task) in cells:
-                scores = cells[(row, task)].scores()
-                paper = theirs_row[row] and PAPER_SUCCESS[theirs_row[row]][task]
-                line.append(f"{scores.mean():.1f} ({len(scores)}) / " + ("-" if paper is None else f"{paper:.1f}"))
-            else:
+            if (row, task) not in cells:
                 line.append("-")
+                continue
+            scores, known = cells[(row, task)].scores(), theirs[(row, task)]
+            line.append(
+                f"{scores.mean():.1f} ({len(scores)}) / "
+                + ("-" if known is None else f"{PAPER_SUCCESS[known][task]:.1f}")
+            )
         both = [t for t in ran if core is not None and (core, t) in cells]
+        named = {theirs[(row, t)] for t in ran}
         gap = "-"
-        if row != core and both:
+        if "CoRe" not in named and both:
             (mine, mine_paper), (x, x_paper) = means(core, both), means(row, both)
-            paper_gap = None if mine_paper is None or x_paper is None else mine_paper - x_paper
-            gap = f"{mine - x:+.1f} / " + ("-" if paper_gap is None else f"{paper_gap:+.1f}")
-        out.append(
-            f"| {row} | {theirs_row[row] or '-'} | " + " | ".join(line) + f" | {text(*means(row, ran))} | {gap} |"
-        )
+            gap = text(mine - x, None if None in (mine_paper, x_paper) else mine_paper - x_paper, "+")
+        label = ", ".join(sorted(n or "-" for n in named))
+        out.append(f"| {row} | {label} | " + " | ".join(line) + f" | {text(*means(row, ran))} | {gap} |")
     return out
