@@ -123,3 +123,27 @@ def test_the_report_gives_each_rows_labels_against_ground_truth(tmp_path, capsys
     out = capsys.readouterr().out
     assert "| CoRe | drawer-open | 50.0 | 15.0 | 35.0 | 0.50 | 410 | 2 |" in out
     assert "| Env Dense | drawer-open |" not in out.split("Labels against ground truth")[1]
+
+
+def test_the_last_three_evaluations_table_averages_each_runs_tail_and_compares_by_it(tmp_path, capsys):
+    from corerl.cli import main
+
+    def run(name: str, method: str, row: str, seed: int, curve: list[float]) -> None:
+        folder = tmp_path / name
+        _finished_run(folder, "metaworld/drawer-open", method, row, seed, curve[-1])
+        summary = json.loads((folder / "summary.json").read_text())
+        points = [{"step": 1000 * (i + 1), "success": s, "return": 1.0, "progress": s} for i, s in enumerate(curve)]
+        (folder / "summary.json").write_text(json.dumps(summary | {"eval_curve": points}))
+
+    # CoRe ends high once and low before: tails 1.0/0.2/0.3 -> 50.0, 0.0/0.0/0.9 -> 30.0, 0.6/0.6/0.6 -> 60.0
+    for seed, curve in enumerate([[0.0, 1.0, 0.2, 0.3], [0.5, 0.0, 0.0, 0.9], [0.1, 0.6, 0.6, 0.6]]):
+        run(f"core_{seed}", "core", "CoRe", seed, curve)
+    for seed in range(3):  # FRM's tail is 70 % in every run
+        run(f"frm_{seed}", "frm", "FRM", seed, [0.0, 0.7, 0.7, 0.7])
+    run("short", "rrm", "RRM", 0, [0.0, 1.0])  # two evaluations: no tail, no row
+    assert main(["report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.split("**The last 3 evaluations**")[1].split("**Beside the paper**")[0]
+    assert "| CoRe | 46.7 ± 12.5 (3) |" in out  # mean of 50, 30, 60; population std sqrt(466.7 / 3) = 12.47
+    assert "| FRM | 70.0 ± 0.0 (3) |" in out and "| RRM |" not in out
+    # every CoRe tail (50, 30, 60) is below every FRM tail (70): P = 0 in every resample
+    assert "P(CoRe > X) by the last 3: FRM 0.00 [0.00, 0.00] reversed" in out

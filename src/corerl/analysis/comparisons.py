@@ -14,6 +14,8 @@ REFERENCE = "CoRe"
 """The method (its paper row) every other row is compared with in ``P(X > Y)``."""
 SUCCESS_LEVELS = np.linspace(0.0, 100.0, 101)
 """The success levels (%) of the performance profile."""
+LATE_EVALUATIONS = 3
+"""How many of a run's last evaluations :func:`late_table` averages (80k, 90k and 100k in a 100k sweep)."""
 MIN_RUNS = 3
 """The fewest runs (seeds) each of two rows needs on every task they share before the report says what ``P(R > X)``
 says of the paper's ordering: a minimum, not a guarantee. With one run each the bootstrap interval is always the point
@@ -108,6 +110,63 @@ def ordering(low: float, high: float, runs: int | None = None) -> str:
     if high < 0.5:
         return "reversed"
     return "not resolved"
+
+
+def late_score(run: dict, metric: str) -> float | None:
+    """The mean of a run's last :data:`LATE_EVALUATIONS` evaluations (success % or episode reward), None when it has
+    fewer."""
+    curve = run["summary"].get("eval_curve") or []
+    if len(curve) < LATE_EVALUATIONS:
+        return None
+    return float(
+        np.mean([p["return"] if metric == "return" else 100 * p["success"] for p in curve[-LATE_EVALUATIONS:]])
+    )
+
+
+def late_table(groups, reference: str = REFERENCE) -> list[str]:
+    """Markdown lines: per row and task, the mean ± std over seeds of each run's last :data:`LATE_EVALUATIONS`
+    evaluations (one 10-episode evaluation is a noisy final), and for each row of ``reference``, ``P(R > X)`` by
+    that score over the success-metric tasks both ran, with its CI and verdict; no lines when no run has as many
+    evaluations."""
+    late = {
+        (g.row, g.task): np.array([v for r in g.runs if (v := late_score(r, g.metric)) is not None]) for g in groups
+    }
+    late = {key: values for key, values in late.items() if len(values)}
+    if not late:
+        return []
+    tasks = list(dict.fromkeys(task for _, task in late))
+    rows = list(dict.fromkeys(row for row, _ in late))
+    out = [
+        "",
+        f"**The last {LATE_EVALUATIONS} evaluations** (each run's mean over its last {LATE_EVALUATIONS}, less noisy "
+        f"than its final one): mean ± std over seeds (n), then P({reference} > X) by it over the MetaWorld tasks both "
+        "ran [95 % CI] and its verdict as above",
+        "",
+        "| method | " + " | ".join(t.split("/")[-1] for t in tasks) + " |",
+        "|---|" + "---|" * len(tasks),
+    ]
+    for row in rows:
+        cells = [late.get((row, t)) for t in tasks]
+        out.append(
+            f"| {row} | "
+            + " | ".join("-" if v is None else f"{v.mean():.1f} ± {v.std():.1f} ({len(v)})" for v in cells)
+            + " |"
+        )
+    success = [t for t in success_tasks(groups) if t in tasks]
+    ours = [r for r in rows if any(g.row == r and g.method == reference for g in groups)]
+    for mine in ours:
+        lines = []
+        for row in (r for r in rows if r not in ours):
+            a = [late.get((mine, t), np.array([])) for t in success]
+            b = [late.get((row, t), np.array([])) for t in success]
+            shared = [min(len(x), len(y)) for x, y in zip(a, b, strict=True) if len(x) and len(y)]
+            if not shared:
+                continue
+            p, low, high = probability_of_improvement(a, b)
+            lines.append(f"{row} {p:.2f} [{low:.2f}, {high:.2f}] {ordering(low, high, min(shared))}")
+        if lines:
+            out += ["", f"P({mine} > X) by the last {LATE_EVALUATIONS}: " + "; ".join(lines)]
+    return out
 
 
 def profile_plot(groups, path: Path) -> Path | None:

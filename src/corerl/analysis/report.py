@@ -21,6 +21,7 @@ from corerl.analysis.comparisons import (
     improvement,
     improvement_table,
     label_truth_table,
+    late_table,
     ordering,
     success_tasks,
 )
@@ -305,6 +306,7 @@ def tables(groups: list[Group]) -> str:
             )
         out.append("| " + " | ".join(line) + " |")
     out += improvement_table(groups)
+    out += late_table(groups)
     out += paper_table(groups)
     out += [
         "",
