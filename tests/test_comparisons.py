@@ -102,7 +102,17 @@ def test_the_report_gives_p_core_over_each_other_method_and_writes_a_performance
     assert f"| Env Dense | {4 / 9:.2f} [0.00, " in out and "| not resolved | button-press 0.44 |" in out
     assert "| CoRe |" not in out.split("P(CoRe > X) [95% CI]")[1].split("\n\n")[0]  # not compared with itself
     assert (tmp_path / "report-profile.png").stat().st_size > 10_000
+    assert (tmp_path / "report-improvement.png").stat().st_size > 10_000  # P(CoRe > X) by both scores, as a plot
     assert "P(CoRe > X)" in (tmp_path / "report.md").read_text()
+    from corerl.analysis.comparisons import improvement_plot, p_rows
+    from corerl.analysis.report import group_runs, load_runs
+
+    groups = group_runs(load_runs([tmp_path]))[0]
+    found = {x: (p, verdict) for _, x, p, _, _, verdict in p_rows(groups)}
+    assert found["FRM"] == (1.0, "holds") and found["Env Dense"][0] == pytest.approx(4 / 9)
+    only_core = [g for g in groups if g.row == "CoRe"]
+    assert p_rows(only_core) == [] and improvement_plot(only_core, tmp_path / "none.png") is None
+    assert not (tmp_path / "none.png").exists()
 
 
 def test_the_report_gives_each_rows_labels_against_ground_truth(tmp_path, capsys):

@@ -65,7 +65,7 @@ def cmd_agreement(args: argparse.Namespace) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> None:
-    from corerl.analysis.comparisons import profile_plot
+    from corerl.analysis.comparisons import improvement_plot, profile_plot
     from corerl.analysis.report import check_by, group_runs, load_runs, plot, table, unfinished, write_csv
 
     runs = load_runs(args.run_dirs)
@@ -82,9 +82,13 @@ def cmd_report(args: argparse.Namespace) -> None:
     print(f"\nmarkdown: {out / 'report.md'}")
     print(f"csv:      {write_csv(runs, out / 'report.csv', by)}")
     print(f"curves:   {plot(runs, args.plot or out / 'report.png', by)}")
-    profile = profile_plot(group_runs(runs, by)[0], out / "report-profile.png")
+    groups = group_runs(runs, by)[0]
+    profile = profile_plot(groups, out / "report-profile.png")
     if profile is not None:
         print(f"profile:  {profile}")
+    improvement = improvement_plot(groups, out / "report-improvement.png")
+    if improvement is not None:
+        print(f"P(CoRe > X): {improvement}")
 
 
 def cmd_archive(args: argparse.Namespace) -> None:

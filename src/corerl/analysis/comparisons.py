@@ -123,15 +123,39 @@ def late_score(run: dict, metric: str) -> float | None:
     )
 
 
+def _late_cells(groups) -> dict[tuple[str, str], np.ndarray]:
+    """Per (row, task): the :func:`late_score` of each run that has one (cells without any left out)."""
+    late = {
+        (g.row, g.task): np.array([v for r in g.runs if (v := late_score(r, g.metric)) is not None]) for g in groups
+    }
+    return {key: values for key, values in late.items() if len(values)}
+
+
+def p_rows(groups, reference: str = REFERENCE, late: bool = False) -> list[tuple[str, str, float, float, float, str]]:
+    """``(R, X, P(R > X), low, high, verdict)`` for each row R of method ``reference`` and each other row X that
+    shares a success-metric task with it, by the final evaluation or (``late``) by :func:`late_score`."""
+    tasks = success_tasks(groups)
+    cells = _late_cells(groups) if late else {(g.row, g.task): g.scores() for g in groups}
+    rows = list(dict.fromkeys(row for row, task in cells if task in tasks))
+    ours = [r for r in rows if any(g.row == r and g.method == reference for g in groups)]
+    out = []
+    for mine in ours:
+        for row in (r for r in rows if r not in ours):
+            a = [cells.get((mine, t), np.array([])) for t in tasks]
+            b = [cells.get((row, t), np.array([])) for t in tasks]
+            shared = [min(len(x), len(y)) for x, y in zip(a, b, strict=True) if len(x) and len(y)]
+            if shared:
+                p, low, high = probability_of_improvement(a, b)
+                out.append((mine, row, p, low, high, ordering(low, high, min(shared))))
+    return out
+
+
 def late_table(groups, reference: str = REFERENCE) -> list[str]:
     """Markdown lines: per row and task, the mean ± std over seeds of each run's last :data:`LATE_EVALUATIONS`
     evaluations (one 10-episode evaluation is a noisy final), and for each row of ``reference``, ``P(R > X)`` by
     that score over the success-metric tasks both ran, with its CI and verdict; no lines when no run has as many
     evaluations."""
-    late = {
-        (g.row, g.task): np.array([v for r in g.runs if (v := late_score(r, g.metric)) is not None]) for g in groups
-    }
-    late = {key: values for key, values in late.items() if len(values)}
+    late = _late_cells(groups)
     if not late:
         return []
     tasks = list(dict.fromkeys(task for _, task in late))
@@ -152,21 +176,45 @@ def late_table(groups, reference: str = REFERENCE) -> list[str]:
             + " | ".join("-" if v is None else f"{v.mean():.1f} ± {v.std():.1f} ({len(v)})" for v in cells)
             + " |"
         )
-    success = [t for t in success_tasks(groups) if t in tasks]
-    ours = [r for r in rows if any(g.row == r and g.method == reference for g in groups)]
-    for mine in ours:
-        lines = []
-        for row in (r for r in rows if r not in ours):
-            a = [late.get((mine, t), np.array([])) for t in success]
-            b = [late.get((row, t), np.array([])) for t in success]
-            shared = [min(len(x), len(y)) for x, y in zip(a, b, strict=True) if len(x) and len(y)]
-            if not shared:
-                continue
-            p, low, high = probability_of_improvement(a, b)
-            lines.append(f"{row} {p:.2f} [{low:.2f}, {high:.2f}] {ordering(low, high, min(shared))}")
-        if lines:
-            out += ["", f"P({mine} > X) by the last {LATE_EVALUATIONS}: " + "; ".join(lines)]
+    found = p_rows(groups, reference, late=True)
+    for mine in dict.fromkeys(r for r, *_ in found):
+        lines = [f"{x} {p:.2f} [{low:.2f}, {high:.2f}] {verdict}" for r, x, p, low, high, verdict in found if r == mine]
+        out += ["", f"P({mine} > X) by the last {LATE_EVALUATIONS}: " + "; ".join(lines)]
     return out
+
+
+def improvement_plot(groups, path: Path, reference: str = REFERENCE) -> Path | None:
+    """``P(R > X)`` with its 95 % CI for each row R of ``reference`` and each other row X (rliable's plot of the
+    probability of improvement), by the final evaluation and by the last :data:`LATE_EVALUATIONS`; None (no file)
+    when there is no such pair."""
+    final, late = p_rows(groups, reference), {(r, x): rest for r, x, *rest in p_rows(groups, reference, late=True)}
+    if not final:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axis = plt.subplots(figsize=(7.0, 1.2 + 0.45 * len(final)))
+    for y, (mine, row, p, low, high, verdict) in enumerate(final):
+        axis.errorbar(p, y + 0.12, xerr=[[p - low], [high - p]], fmt="o", color="C0", capsize=3)
+        if (mine, row) in late:
+            q, q_low, q_high, _ = late[(mine, row)]
+            axis.errorbar(q, y - 0.12, xerr=[[q - q_low], [q_high - q]], fmt="s", mfc="none", color="C1", capsize=3)
+        axis.annotate(verdict, (1.02, y), xycoords=("axes fraction", "data"), va="center", fontsize=7)
+    axis.errorbar([], [], fmt="o", color="C0", label="final evaluation")
+    axis.errorbar([], [], fmt="s", mfc="none", color="C1", label=f"last {LATE_EVALUATIONS} evaluations")
+    axis.axvline(0.5, color="grey", linestyle="--", linewidth=1)
+    axis.set_yticks(range(len(final)), [f"P({mine} > {row})" for mine, row, *_ in final], fontsize=8)
+    axis.set_xlim(-0.02, 1.02)
+    axis.set_ylim(-0.6, len(final) - 0.4)
+    axis.invert_yaxis()
+    axis.set_xlabel("probability of improvement [95 % CI]; verdict (right) by the final evaluation", fontsize=8)
+    axis.grid(alpha=0.3, axis="x")
+    axis.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
+    fig.tight_layout()
+    fig.subplots_adjust(right=0.84)
+    return save_figure(fig, path)
 
 
 def profile_plot(groups, path: Path) -> Path | None:
