@@ -383,17 +383,19 @@ def build_parser(
         "paper-style tables (mean ± std, IQM with 95% CI, steps to 80%, feedback and cost), one row per run, "
         "and learning curves",
         "Paper-style tables from run or sweep folders: success (or reward) mean ± std over seeds and IQM with a "
-        "95 % stratified-bootstrap CI, steps to 80 %, labels, images, tokens, $, hours, and one row per run with "
-        "its whole evaluation curve; runs whose settings differ are never pooled. Writes report.md, report.csv and "
-        "a learning-curve PNG.",
+        "95 % stratified-bootstrap CI, P(CoRe > X) with its CI by the final evaluation and by the last 3, each "
+        "cell beside the paper's value, steps to 80 %, labels, images, tokens, $, hours, and one row per run with "
+        "its whole evaluation curve; runs whose settings differ are never pooled. Writes report.md, report.csv, "
+        "the learning curves (report.png), the performance profile (report-profile.png) and P(CoRe > X) "
+        "(report-improvement.png).",
     )
     report.add_argument(
         "run_dirs", type=Path, nargs="+", metavar="RUN_DIR", help="run folders, a sweep folder, or folders holding runs"
     )
     report.add_argument(
-        "--out", type=Path, default=None, help="folder of report.md, report.csv, report.png (default: the first given)"
+        "--out", type=Path, default=None, help="folder of report.md, report.csv and the PNGs (default: the first given)"
     )
-    report.add_argument("--plot", type=Path, default=None, help="PNG path (default: OUT/report.png)")
+    report.add_argument("--plot", type=Path, default=None, help="learning-curve PNG path (default: OUT/report.png)")
     report.add_argument(
         "--by",
         default="",
