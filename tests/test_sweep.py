@@ -685,3 +685,21 @@ def test_the_curves_have_no_empty_panel(runs, panels, tmp_path, monkeypatch):
     plot(load_runs([tmp_path]), tmp_path / "curves.png")
     (fig,) = saved
     assert [(axis.get_title(), len(axis.lines)) for axis in fig.axes] == panels
+
+
+def test_the_status_line_shows_a_trial_in_its_reward_search_by_its_candidates_steps(tmp_path):
+    from corerl.sweep.runner import _Progress
+
+    plan = trials(Grid(("metaworld/drawer-open",), ("core", "env-dense"), (0,), "smoke", {"steps": (1000,)}))
+    core, dense = (tmp_path / t.name for t in plan)
+    progress = _Progress(tmp_path, plan, print)
+    for i, step in ((1, 200), (2, 150)):  # two F_c candidates under way, the trial's own training not begun
+        (core / "formal" / "fc" / f"{i}_abc").mkdir(parents=True)
+        (core / "formal" / "fc" / f"{i}_abc" / "metrics.csv").write_text(f"step,episode\n100,1\n{step},2\n")
+    (core / "metrics.csv").write_text("step,episode\n")
+    dense.mkdir()
+    (dense / "metrics.csv").write_text("step,episode\n500,1\n")
+    line = progress.line({t.name for t in plan})
+    assert "1 running" not in line and "2 running" in line
+    assert f"{plan[0].name} 0/1,000 (reward search: its candidates trained 350 env steps)" in line
+    assert line.endswith(f"{plan[1].name} 500/1,000")  # training under way: no search shown

@@ -55,6 +55,13 @@ def _last_step(folder: Path) -> int:
         return 0
 
 
+def _search_steps(folder: Path) -> int:
+    """Env steps a trial's reward search has trained its candidates for so far (each candidate's run folder under
+    ``formal/fc``), the work of an F_c search that the trial's own steps do not show."""
+    root = folder / "formal" / "fc"
+    return sum(_last_step(c) for c in root.iterdir() if c.is_dir()) if root.is_dir() else 0
+
+
 def _write_manifest(out: Path, grid: Grid, plan: list[Trial], command: str, resources: Resources) -> None:
     path = out / MANIFEST
     manifest = json.loads(path.read_text()) if path.exists() else {"created": time.strftime("%Y-%m-%dT%H:%M:%S")}
@@ -121,7 +128,9 @@ class _Progress:
             if state in ("running", "started", "queued"):
                 remaining += trial.config.steps - step
             if state == "running":
-                shown.append(f"{trial.name} {step:,}/{trial.config.steps:,}")
+                search = _search_steps(self.out / trial.name) if step == 0 else 0
+                searching = f" (reward search: its candidates trained {search:,} env steps)" if search else ""
+                shown.append(f"{trial.name} {step:,}/{trial.config.steps:,}{searching}")
         elapsed = time.time() - self.start
         eta = _duration(remaining * elapsed / advanced) if advanced > 0 and remaining else "-"
         text = (
