@@ -37,63 +37,44 @@ def improvement_table(groups, reference: str = REFERENCE) -> list[str]:
     that splits it) and every row ``X`` of another method, over the success-metric tasks both ran; no lines when
     ``reference`` has no such run or no other row shares a task with it."""
     tasks = success_tasks(groups)
-    rows = list(dict.fromkeys(g.row for g in groups if g.task in tasks))
-    ours = list(dict.fromkeys(g.row for g in groups if g.task in tasks and g.method == reference))
     out: list[str] = []
-    for row in ours:
-        out += _improvements(groups, row, [r for r in rows if r not in ours], tasks)
+    found = p_rows(groups, reference)
+    for mine in dict.fromkeys(r for r, *_ in found):
+        lines = []
+        for _, row, p, low, high, verdict in (f for f in found if f[0] == mine):
+            per_task = [
+                f"{t.split('/')[-1]} {float(task_improvement(np.asarray(a, float), np.asarray(b, float))):.2f}"
+                for t, a, b in zip(
+                    tasks, _success_strata(groups, mine, tasks), _success_strata(groups, row, tasks), strict=True
+                )
+                if len(a) and len(b)
+            ]
+            lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {verdict} | {', '.join(per_task)} |")
+        out += [
+            "",
+            f"**Probability of improvement** P({mine} > X): per task, the chance that a random {mine} run's "
+            "final success exceeds a random run of X (ties count one half), averaged over the tasks both ran; 95 % "
+            "stratified-bootstrap CI (rliable's `probability_of_improvement`). The paper reports CoRe above each X: "
+            "*holds* when the CI lies above 0.5, *reversed* when below, *tied* when every bootstrap sample "
+            "is exactly 0.5 (e.g. every pair of runs equal), *not resolved* when the CI holds 0.5, *too few runs* when "
+            f"either has fewer than {MIN_RUNS} on a task both ran (whatever the CI); then each task's P",
+            "",
+            f"| X | P({mine} > X) [95% CI] | {mine} > X | per task |",
+            "|---|---|---|---|",
+            *lines,
+        ]
     return out
-
-
-def improvement(groups, reference: str, row: str, tasks: list[str] | None = None) -> tuple[float, float, float] | None:
-    """``P(reference > row)`` and its 95 % CI over the success-metric tasks (or ``tasks``) both rows ran (rows as
-    the report names them); None when they share no such task."""
-    tasks = success_tasks(groups) if tasks is None else tasks
-    mine, theirs = _success_strata(groups, reference, tasks), _success_strata(groups, row, tasks)
-    if not any(len(a) and len(b) for a, b in zip(mine, theirs, strict=True)):
-        return None
-    return probability_of_improvement(mine, theirs)
 
 
 def fewest_runs(groups, reference: str, row: str, tasks: list[str] | None = None) -> int:
     """The smallest number of runs either row has on a task (of the success-metric tasks, or ``tasks``) both ran;
     0 when they share none."""
     tasks = success_tasks(groups) if tasks is None else tasks
-    pairs = zip(_success_strata(groups, reference, tasks), _success_strata(groups, row, tasks), strict=True)
-    return min((min(len(a), len(b)) for a, b in pairs if len(a) and len(b)), default=0)
+    return _fewest(_success_strata(groups, reference, tasks), _success_strata(groups, row, tasks))
 
 
-def _improvements(groups, reference: str, others: list[str], tasks: list[str]) -> list[str]:
-    mine = _success_strata(groups, reference, tasks)
-    lines = []
-    for row in others:
-        theirs = _success_strata(groups, row, tasks)
-        found = improvement(groups, reference, row, tasks)
-        if found is None:
-            continue
-        p, low, high = found
-        per_task = [
-            f"{t.split('/')[-1]} {float(task_improvement(np.asarray(a, float), np.asarray(b, float))):.2f}"
-            for t, a, b in zip(tasks, mine, theirs, strict=True)
-            if len(a) and len(b)
-        ]
-        verdict = ordering(low, high, fewest_runs(groups, reference, row, tasks))
-        lines.append(f"| {row} | {p:.2f} [{low:.2f}, {high:.2f}] | {verdict} | {', '.join(per_task)} |")
-    if not lines:
-        return []
-    return [
-        "",
-        f"**Probability of improvement** P({reference} > X): per task, the chance that a random {reference} run's "
-        "final success exceeds a random run of X (ties count one half), averaged over the tasks both ran; 95 % "
-        "stratified-bootstrap CI (rliable's `probability_of_improvement`). The paper reports CoRe above each X: "
-        "*holds* when the CI lies above 0.5, *reversed* when below, *tied* when every bootstrap sample "
-        "is exactly 0.5 (e.g. every pair of runs equal), *not resolved* when the CI holds 0.5, *too few runs* when "
-        f"either has fewer than {MIN_RUNS} on a task both ran (whatever the CI); then each task's P",
-        "",
-        f"| X | P({reference} > X) [95% CI] | {reference} > X | per task |",
-        "|---|---|---|---|",
-        *lines,
-    ]
+def _fewest(a: list[np.ndarray], b: list[np.ndarray]) -> int:
+    return min((min(len(x), len(y)) for x, y in zip(a, b, strict=True) if len(x) and len(y)), default=0)
 
 
 def ordering(low: float, high: float, runs: int | None = None) -> str:
@@ -143,10 +124,9 @@ def p_rows(groups, reference: str = REFERENCE, late: bool = False) -> list[tuple
         for row in (r for r in rows if r not in ours):
             a = [cells.get((mine, t), np.array([])) for t in tasks]
             b = [cells.get((row, t), np.array([])) for t in tasks]
-            shared = [min(len(x), len(y)) for x, y in zip(a, b, strict=True) if len(x) and len(y)]
-            if shared:
+            if fewest := _fewest(a, b):
                 p, low, high = probability_of_improvement(a, b)
-                out.append((mine, row, p, low, high, ordering(low, high, min(shared))))
+                out.append((mine, row, p, low, high, ordering(low, high, fewest)))
     return out
 
 

@@ -17,12 +17,10 @@ import numpy as np
 
 from corerl.analysis.comparisons import (
     REFERENCE,
-    fewest_runs,
-    improvement,
     improvement_table,
     label_truth_table,
     late_table,
-    ordering,
+    p_rows,
     success_tasks,
 )
 from corerl.analysis.costs import fc_table, machines_table, wall_split_table
@@ -244,14 +242,15 @@ def glance_table(groups: list[Group]) -> list[str]:
         s = g.scores()
         return f"{s.mean():.1f} ± {s.std():.1f} ({len(s)})"
 
+    found = {(mine, row): rest for mine, row, *rest in p_rows(groups)}
+
     def p_text(reference: str, row: str) -> str:
-        found = None if row in ours else improvement(groups, reference, row, success)
-        if found is None:
+        if (reference, row) not in found:
             return "-"
+        p, low, high, verdict = found[(reference, row)]
         both = sum((reference, t) in cells and (row, t) in cells for t in success)
         covers = "" if both == len(success) else f" ({both} of {len(success)} tasks)"
-        verdict = ordering(found[1], found[2], fewest_runs(groups, reference, row, success))
-        return f"{found[0]:.2f} [{found[1]:.2f}, {found[2]:.2f}] {verdict}{covers}"
+        return f"{p:.2f} [{low:.2f}, {high:.2f}] {verdict}{covers}"
 
     caption = (
         "**At a glance**: final evaluation success % (MetaWorld; episode reward on the deformable tasks), mean ± std "
