@@ -53,6 +53,32 @@ def test_the_rebuilt_reward_is_the_one_sac_trained_on(runs):
     )  # fmt: skip
 
 
+def test_a_rebuilt_reward_removes_the_scratch_folder_it_made_and_keeps_one_it_was_given(runs, tmp_path, monkeypatch,
+                                                                                       capsys):  # fmt: skip
+    import tempfile
+
+    root, trainers = runs
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    learned = load_learned_reward(root / "core", trainers["core"].buffer)
+    assert learned.scratch.parent == temp and learned.scratch.is_dir()
+    learned.close()
+    learned.close()  # twice is harmless
+    assert list(temp.iterdir()) == []
+    with load_learned_reward(root / "core", trainers["core"].buffer) as learned:
+        assert len(list(temp.iterdir())) == 1
+    assert list(temp.iterdir()) == []
+    given = tmp_path / "given"
+    given.mkdir()
+    with load_learned_reward(root / "core", trainers["core"].buffer, scratch=given) as learned:
+        assert learned.scratch is None
+    assert given.is_dir()  # the caller's folder is the caller's
+    assert main(["reward-quality", str(root), "--episodes", "2", "--out", str(tmp_path / "out")]) == 0
+    capsys.readouterr()
+    assert list(temp.iterdir()) == []  # two runs rebuilt, nothing left behind
+
+
 def _expected_rhos(root, episodes: int) -> dict:
     """The rows' rho, worked out here: the scripted expert's episodes on the held-out seed (those it solved, cut 10
     steps after the first solved step), Spearman rho of each reward with true progress, mean over episodes. The

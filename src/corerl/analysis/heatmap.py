@@ -80,13 +80,13 @@ def heatmaps(run_dirs: list[Path], task: str | None = None, resolution: int = 15
         if key not in grids:
             grids[key] = object_grid(config.task, config.frame_size, resolution)
         buffer, xs, ys, valid, goal = grids[key]
-        learned = load_learned_reward(run_dir, buffer)
-        if all(name in buffer.reward_names for name in learned.components):
-            continue  # an environment reward (env-dense): nothing learned to map
-        idx = np.arange(buffer.size)
+        with load_learned_reward(run_dir, buffer) as learned:
+            if all(name in buffer.reward_names for name in learned.components):
+                continue  # an environment reward (env-dense): nothing learned to map
+            reward = learned.total(np.arange(buffer.size)).reshape(resolution, resolution)
         entry = maps[(config.task, learned.paper_row)]
         entry.update(task=config.task, method=learned.paper_row, xs=xs, ys=ys, valid=valid, goal=goal)
-        entry.setdefault("runs", []).append(learned.total(idx).reshape(resolution, resolution))
+        entry.setdefault("runs", []).append(reward)
         entry.setdefault("seeds", []).append(learned.seed)
     if not maps:
         where = f"of {task} " if task else ""

@@ -9,10 +9,12 @@ candidate is trained.
 
 from __future__ import annotations
 
+import shutil
 import tempfile
+import weakref
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -111,7 +113,10 @@ class _Setup:
 @dataclass
 class LearnedReward:
     """A run's reward components over a buffer: ``components[name](indices) -> rewards`` (clipped, as trained),
-    ``weights`` of their sum SAC trained on, and the run's method, task, seed and step."""
+    ``weights`` of their sum SAC trained on, and the run's method, task, seed and step.
+
+    A scratch folder it made for the rebuilt modules is removed by :meth:`close` (or on leaving a ``with`` block, or
+    when the object is collected): the components are not to be called after that."""
 
     method: str
     paper_row: str
@@ -120,6 +125,21 @@ class LearnedReward:
     step: int
     components: dict[str, Callable[[np.ndarray], np.ndarray]]
     weights: dict[str, float]
+    scratch: Path | None = field(default=None, repr=False)  # removed on close; None: the caller's, kept
+
+    def __post_init__(self) -> None:
+        self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.scratch), True) if self.scratch else None
+
+    def close(self) -> None:
+        """Remove the scratch folder this object made (nothing when the caller gave one)."""
+        if self._cleanup is not None:
+            self._cleanup()
+
+    def __enter__(self) -> LearnedReward:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def total(self, idx: np.ndarray) -> np.ndarray:
         """The reward SAC trained on: the weighted sum of the components."""
@@ -152,7 +172,8 @@ def load_learned_reward(run_dir: Path, buffer: ReplayBuffer, scratch: Path | Non
 
     ``buffer`` must hold what the method's rewards read (frames at the run's ``frame_size`` for image rewards).
     Environment rewards come from the buffer's own columns. Raises ConfigError for a method whose reward cannot be
-    rebuilt here (CLIP score: its frames are rendered at full size during training).
+    rebuilt here (CLIP score: its frames are rendered at full size during training). Without ``scratch`` the modules
+    are rebuilt in a temporary folder that the returned object removes when closed (use it in a ``with`` block).
     """
     from corerl import checkpoint
     from corerl.methods import get_method
@@ -170,12 +191,17 @@ def load_learned_reward(run_dir: Path, buffer: ReplayBuffer, scratch: Path | Non
     saved = checkpoint.load(path, mmap=True)
     if buffer.frames is None and method.needs_frames:
         raise ConfigError(f"{run_dir}: {config.method} reads frames; the buffer has none")
-    scratch = Path(scratch or tempfile.mkdtemp(prefix="corerl-reward-"))
-    host = _ReadOnlyRun(config, task_spec(config.task), buffer, scratch)
+    owned = None if scratch else Path(tempfile.mkdtemp(prefix="corerl-reward-"))
+    host = _ReadOnlyRun(config, task_spec(config.task), buffer, Path(scratch or owned))
     components: dict[str, Callable] = {}
-    for module in method.build(_Setup(host)):
-        module.load_state_dict(saved["modules"][module.name])
-        components.update(module.sources())
+    try:
+        for module in method.build(_Setup(host)):
+            module.load_state_dict(saved["modules"][module.name])
+            components.update(module.sources())
+    except BaseException:
+        if owned:
+            shutil.rmtree(owned, ignore_errors=True)
+        raise
     for name in method.reward_weights:
         if name not in components and name in buffer.reward_names:
             column = buffer.reward_names.index(name)
@@ -188,4 +214,5 @@ def load_learned_reward(run_dir: Path, buffer: ReplayBuffer, scratch: Path | Non
         int(saved["step"]),
         components,
         {**method.reward_weights, **saved.get("reward_weights", {})},  # as trained at the checkpoint
+        owned,
     )

@@ -7,12 +7,16 @@ import json
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import spearmanr
 
 from corerl.analysis.figures import save_figure
 from corerl.rl.buffer import ReplayBuffer
+
+if TYPE_CHECKING:
+    from corerl.analysis.learned import LearnedReward
 
 
 def expert_trajectories(buffer: ReplayBuffer, settle_steps: int = 10) -> list[np.ndarray]:
@@ -96,24 +100,33 @@ def measure(run_dirs: list, episodes: int = 10, seed: int = HELD_OUT_SEED, bins:
                 config.task, episodes, seed, frame_size=config.frame_size, expert_share=(1.0, 1.0), scene=scene
             )
         test = tests[key]
-        learned = load_learned_reward(run_dir, test)
-        parts = dict(learned.components)
-        if len(parts) > 1:
-            parts["total"] = learned.total
-        trajectories = expert_trajectories(test)
-        for component, fn in parts.items():
-            curves = [normalised_curve(np.asarray(fn(i), float), test.progress[i], bins) for i in trajectories]
-            with warnings.catch_warnings():  # a bin no trajectory reached stays NaN
-                warnings.simplefilter("ignore", RuntimeWarning)
-                curve = np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan)
-            records.append({
-                "run": run_dir.name, "task": learned.task,
-                "method": learned.paper_row + (" (disturbance)" if scene.disturbance else ""),
-                "component": component, "start": scene.start, "seed": learned.seed, "step": learned.step,
-                "rho": reward_progress_spearman(fn, test), "curve": curve, "trajectories": len(trajectories),
-                "episodes": episodes, "held_out_seed": seed, "bins": bins,
-            })  # fmt: skip
+        with load_learned_reward(run_dir, test) as learned:
+            records += _records(learned, test, run_dir.name, scene, episodes, seed, bins)
     return records
+
+
+def _records(
+    learned: LearnedReward, test: ReplayBuffer, run: str, scene, episodes: int, seed: int, bins: int
+) -> list[dict]:
+    """:func:`measure`'s records of one rebuilt run."""
+    out = []
+    parts = dict(learned.components)
+    if len(parts) > 1:
+        parts["total"] = learned.total
+    trajectories = expert_trajectories(test)
+    for component, fn in parts.items():
+        curves = [normalised_curve(np.asarray(fn(i), float), test.progress[i], bins) for i in trajectories]
+        with warnings.catch_warnings():  # a bin no trajectory reached stays NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            curve = np.nanmean(curves, axis=0) if curves else np.full(bins, np.nan)
+        out.append({
+            "run": run, "task": learned.task,
+            "method": learned.paper_row + (" (disturbance)" if scene.disturbance else ""),
+            "component": component, "start": scene.start, "seed": learned.seed, "step": learned.step,
+            "rho": reward_progress_spearman(fn, test), "curve": curve, "trajectories": len(trajectories),
+            "episodes": episodes, "held_out_seed": seed, "bins": bins,
+        })  # fmt: skip
+    return out
 
 
 def aggregate(records: list[dict]) -> list[dict]:
