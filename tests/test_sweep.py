@@ -703,3 +703,41 @@ def test_the_status_line_shows_a_trial_in_its_reward_search_by_its_candidates_st
     assert "1 running" not in line and "2 running" in line
     assert f"{plan[0].name} 0/1,000 (reward search: its candidates trained 350 env steps)" in line
     assert line.endswith(f"{plan[1].name} 500/1,000")  # training under way: no search shown
+
+
+def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_last_hour(tmp_path, monkeypatch):
+    import corerl.sweep.runner as runner
+
+    plan = trials(Grid(("metaworld/drawer-open",), ("core", "env-dense"), (0, 1), "smoke", {"steps": (1000,)}))
+    folders = {(t.config.method, t.config.seed): tmp_path / t.name for t in plan}
+    clock = [0.0]
+    monkeypatch.setattr(runner.time, "time", lambda: clock[0])
+
+    def at(folder, step, search=()):
+        folder.mkdir(exist_ok=True)
+        (folder / "metrics.csv").write_text("step,episode\n" + (f"{step},1\n" if step else ""))
+        for i, steps in enumerate(search):
+            (folder / "formal" / "fc" / f"{i}_abc").mkdir(parents=True, exist_ok=True)
+            (folder / "formal" / "fc" / f"{i}_abc" / "metrics.csv").write_text(f"step,episode\n{steps},1\n")
+
+    def eta():
+        return progress.line(set()).split("\n")[0].rsplit("ETA ", 1)[1]
+
+    at(folders["env-dense", 0], 500)
+    progress = runner._Progress(tmp_path, plan, print)
+    clock[0] = 100.0
+    at(folders["env-dense", 0], 700)  # 200 steps in 100 s
+    at(folders["core", 0], 0, search=(300,))  # and 300 of the core trial's search: 5 env steps a second
+    # left: 300 + 1000 + 1000 + 1000 steps of training, and the core trials' searches, of a length not known yet
+    assert eta() == "≥ 11 min"  # 3,300 / 5 = 660 s
+    at(folders["core", 0], 200, search=(300, 100))  # core s0's search took 400 env steps: so will core s1's
+    clock[0] = 200.0
+    # done: 700 - 500 + 200 + 400 = 800 in 200 s; left: 300 + 800 + 1000 + 1000 + core s1's 400
+    assert eta() == "15 min"  # 3,500 / 4 = 875 s
+    clock[0] = 200.0 + runner.RATE_WINDOW_S / 2  # nothing moved for half an hour: the rate since the start
+    assert eta() == f"{3500 / (800 / clock[0]) / 3600:.1f} h"
+    clock[0] = 200.0 + runner.RATE_WINDOW_S  # an hour of nothing: no rate, no ETA (not an old hour's)
+    assert eta() == "-"
+    at(folders["env-dense", 1], 500)
+    clock[0] = 200.0 + runner.RATE_WINDOW_S + 100
+    assert eta() == f"{3000 / (500 / (runner.RATE_WINDOW_S + 100)) / 3600:.1f} h"

@@ -7,6 +7,7 @@ import os
 import shutil
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,30 +110,73 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
 
 
+RATE_WINDOW_S = 3600.0
+"""The ETA's rate is the work done over the status lines of about the last hour (all of them, early on)."""
+
+
 class _Progress:
-    """The status line: trials done / running / failed / queued, steps of each running trial, ETA."""
+    """The status line: trials done / running / failed / queued, steps of each running trial, ETA.
+
+    Work is env steps: each trial's own and its reward search's (its F_c candidates' training, 40 % more for a CoRe
+    trial at 100k). The ETA is the work left over the rate of about the last hour. A trial's search yet to run is
+    taken to be as long as those of its method's trials already training (0 for a method without one); while a trial
+    yet to train has no such peer, its search cannot be counted, and the ETA reads "≥".
+    """
 
     def __init__(self, out: Path, plan: list[Trial], write: Callable[[str], None]) -> None:
         self.out, self.plan, self.write = out, plan, write
-        self.start = time.time()
-        self.first = {t.name: trial_state(out / t.name, t.config.steps)[1] for t in plan}
+        self.samples: deque[tuple[float, int]] = deque([(time.time(), self._work(self._states())[0])])
+
+    def _states(self) -> dict[str, tuple[str, int, int]]:
+        """Each trial's state, its own steps and its search's env steps, read off its folder."""
+        return {
+            t.name: (*trial_state(self.out / t.name, t.config.steps), _search_steps(self.out / t.name))
+            for t in self.plan
+        }
+
+    def _work(self, states: dict[str, tuple[str, int, int]]) -> tuple[int, int, bool]:
+        """Env steps done, env steps left, and whether every trial's search left is counted in the second."""
+        searched: dict[str, list[int]] = {}  # a trial training past step 0 has had its whole search, if any
+        for trial in self.plan:
+            _, step, search = states[trial.name]
+            if step > 0:
+                searched.setdefault(trial.config.method, []).append(search)
+        done = left = 0
+        counted = True
+        for trial in self.plan:
+            state, step, search = states[trial.name]
+            done += step + search
+            if state in ("done", "failed"):  # a failed trial is not run again unless asked
+                continue
+            left += trial.config.steps - step
+            peers = searched.get(trial.config.method, []) if step == 0 else [search]
+            if not peers:
+                counted = False
+            else:
+                left += max(0, round(sum(peers) / len(peers)) - search)
+        return done, left, counted
 
     def line(self, running: set[str]) -> str:
+        states = self._states()
         counts = {"done": 0, "failed": 0, "running": 0, "queued": 0}
-        remaining, advanced, shown = 0, 0, []
+        shown = []
         for trial in self.plan:
-            state, step = trial_state(self.out / trial.name, trial.config.steps)
+            state, step, search = states[trial.name]
             state = "running" if trial.name in running and state != "done" else state
             counts["queued" if state == "started" else state] += 1
-            advanced += step - self.first[trial.name]
-            if state in ("running", "started", "queued"):
-                remaining += trial.config.steps - step
             if state == "running":
-                search = _search_steps(self.out / trial.name) if step == 0 else 0
-                searching = f" (reward search: its candidates trained {search:,} env steps)" if search else ""
+                searching = (
+                    f" (reward search: its candidates trained {search:,} env steps)" if search and not step else ""
+                )
                 shown.append(f"{trial.name} {step:,}/{trial.config.steps:,}{searching}")
-        elapsed = time.time() - self.start
-        eta = _duration(remaining * elapsed / advanced) if advanced > 0 and remaining else "-"
+        now = time.time()
+        done, left, counted = self._work(states)
+        while len(self.samples) > 1 and now - self.samples[1][0] >= RATE_WINDOW_S:
+            self.samples.popleft()
+        then, done_then = self.samples[0]
+        self.samples.append((now, done))
+        rate = (done - done_then) / (now - then) if now > then else 0.0
+        eta = "-" if rate <= 0 or not left else ("" if counted else "≥ ") + _duration(left / rate)
         text = (
             f"[{time.strftime('%H:%M:%S')}] sweep {self.out}: {counts['done']}/{len(self.plan)} done, "
             f"{counts['running']} running, {counts['failed']} failed, {counts['queued']} queued; ETA {eta}"
