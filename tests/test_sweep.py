@@ -329,6 +329,10 @@ def test_each_trial_is_archived_as_it_finishes_and_a_rerun_archives_what_is_miss
     summary = json.loads((kept / name / "summary.json").read_text())
     assert summary == json.loads((out / name / "summary.json").read_text())
     assert (out / name / "checkpoints").is_dir() and not (kept / name / "checkpoints").exists()
+    log = (kept / name / "trial.log").read_text().splitlines()  # the copy holds the log's last line, written first
+    success = f"{summary['final_eval_success']:.0%}"
+    assert log[0].endswith("] start") and log[-1].endswith(f"] done: final evaluation success {success}, "
+                                                           f"{summary['wall_hours']:.2f} h in all")  # fmt: skip
     assert (
         json.loads((kept / "sweep.json").read_text())["trials"]
         == json.loads((out / "sweep.json").read_text())["trials"]

@@ -57,6 +57,7 @@ def run_trial(run_dir: str, config_json: str, command: str = "") -> dict:
                 print(f"[{time.strftime('%Y-%m-%d %H:%M:%S')}] {'resume' if resume else 'start'}", flush=True)
                 trainer = Trainer(config, folder, resume=resume, command=command or None)
                 summary = trainer.run()
+                print(f"[{time.strftime('%Y-%m-%d %H:%M:%S')}] done: {_outcome(summary)}", flush=True)
             return {
                 "status": "done",
                 "seconds": time.time() - started,
@@ -74,6 +75,18 @@ def run_trial(run_dir: str, config_json: str, command: str = "") -> dict:
             (folder / FAILED).write_text(json.dumps(record, indent=2))
             log.write(record["traceback"])
             return {"status": "failed", "error": record["error"]}
+
+
+def _outcome(summary: dict) -> str:
+    """The trial log's last line: the final evaluation and the run's hours."""
+    if summary.get("metric") == "success" and summary.get("final_eval_success") is not None:
+        final = f"final evaluation success {summary['final_eval_success']:.0%}"
+    elif summary.get("final_eval_return") is not None:
+        final = f"final evaluation return {summary['final_eval_return']:.4g}"
+    else:
+        final = "no evaluation"
+    hours = summary.get("wall_hours")
+    return final + ("" if hours is None else f", {hours:.2f} h in all")
 
 
 class TrialInterrupted(BaseException):
