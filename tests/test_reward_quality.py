@@ -106,7 +106,8 @@ def _expected_rhos(root, episodes: int) -> dict:
     program = compile_reward_program((root / "core" / "formal" / "best.py").read_text())
     formal = np.clip(program(obs, test.action[: test.size].numpy(), obs[:, target.start : target.stop])[0], -1.0, 1.0)
     program.close()
-    residual = load_learned_reward(root / "core", test).components["residual"](np.arange(test.size))
+    with load_learned_reward(root / "core", test) as learned:
+        residual = learned.components["residual"](np.arange(test.size))
     rewards = {
         ("Env Dense", "env_dense"): test.rewards[: test.size, test.reward_index("env_dense")].numpy(),
         ("CoRe", "formal"): formal,

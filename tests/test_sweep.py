@@ -745,3 +745,26 @@ def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_
     at(folders["env-dense", 1], 500)
     clock[0] = 200.0 + runner.RATE_WINDOW_S + 100
     assert eta() == f"{3000 / (500 / (runner.RATE_WINDOW_S + 100)) / 3600:.1f} h"
+    # a resumed trial goes back to its checkpoint: the steps it redoes are work done, not negative work
+    at(folders["env-dense", 1], 300)
+    at(folders["core", 1], 0, search=(50,))
+    clock[0] = 200.0 + runner.RATE_WINDOW_S + 200
+    # moved forward since the hour's first line: 500 + 50; left: 300 + 800 + 1000 + 350 + 700
+    assert eta() == f"{3150 / (550 / (runner.RATE_WINDOW_S + 200)) / 3600:.1f} h"
+
+
+def test_the_eta_takes_a_search_to_come_from_trials_of_the_same_steps(tmp_path, monkeypatch):
+    import corerl.sweep.runner as runner
+
+    plan = trials(Grid(("metaworld/drawer-open",), ("core",), (0,), "smoke", {"steps": (1000, 4000)}))
+    short, long = (tmp_path / t.name for t in sorted(plan, key=lambda t: t.config.steps))
+    clock = [0.0]
+    monkeypatch.setattr(runner.time, "time", lambda: clock[0])
+    progress = runner._Progress(tmp_path, plan, print)
+    for folder, step in ((short, 100), (long, 0)):
+        folder.mkdir()
+        (folder / "metrics.csv").write_text("step,episode\n" + (f"{step},1\n" if step else ""))
+    (short / "formal" / "fc" / "0_abc").mkdir(parents=True)
+    (short / "formal" / "fc" / "0_abc" / "metrics.csv").write_text("step,episode\n400,1\n")
+    clock[0] = 100.0  # 500 env steps in 100 s; left 900 + 4000 and the long trial's search, not known
+    assert progress.line(set()).split("\n")[0].endswith("ETA ≥ 16 min")  # 4,900 / 5 = 980 s, not 1,060 s

@@ -198,21 +198,21 @@ def load_learned_reward(run_dir: Path, buffer: ReplayBuffer, scratch: Path | Non
         for module in method.build(_Setup(host)):
             module.load_state_dict(saved["modules"][module.name])
             components.update(module.sources())
+        for name in method.reward_weights:
+            if name not in components and name in buffer.reward_names:
+                column = buffer.reward_names.index(name)
+                components[name] = lambda idx, c=column: buffer.rewards[idx, c].numpy()
+        return LearnedReward(
+            config.method,
+            method.paper_row,
+            config.task,
+            config.seed,
+            int(saved["step"]),
+            components,
+            {**method.reward_weights, **saved.get("reward_weights", {})},  # as trained at the checkpoint
+            owned,
+        )
     except BaseException:
         if owned:
             shutil.rmtree(owned, ignore_errors=True)
         raise
-    for name in method.reward_weights:
-        if name not in components and name in buffer.reward_names:
-            column = buffer.reward_names.index(name)
-            components[name] = lambda idx, c=column: buffer.rewards[idx, c].numpy()
-    return LearnedReward(
-        config.method,
-        method.paper_row,
-        config.task,
-        config.seed,
-        int(saved["step"]),
-        components,
-        {**method.reward_weights, **saved.get("reward_weights", {})},  # as trained at the checkpoint
-        owned,
-    )

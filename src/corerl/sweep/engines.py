@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import json
+import math
 import shutil
 import signal
 import threading
@@ -79,14 +80,19 @@ def run_trial(run_dir: str, config_json: str, command: str = "") -> dict:
 
 def _outcome(summary: dict) -> str:
     """The trial log's last line: the final evaluation and the run's hours."""
-    if summary.get("metric") == "success" and summary.get("final_eval_success") is not None:
-        final = f"final evaluation success {summary['final_eval_success']:.0%}"
-    elif summary.get("final_eval_return") is not None:
-        final = f"final evaluation return {summary['final_eval_return']:.4g}"
+    success, ret = summary.get("final_eval_success"), summary.get("final_eval_return")
+    if summary.get("metric") == "success" and _number(success):
+        final = f"final evaluation success {success:.0%}"
+    elif _number(ret):
+        final = f"final evaluation return {ret:.4g}"
     else:
         final = "no evaluation"
     hours = summary.get("wall_hours")
     return final + ("" if hours is None else f", {hours:.2f} h in all")
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not math.isnan(value)
 
 
 class TrialInterrupted(BaseException):

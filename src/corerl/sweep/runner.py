@@ -118,14 +118,17 @@ class _Progress:
     """The status line: trials done / running / failed / queued, steps of each running trial, ETA.
 
     Work is env steps: each trial's own and its reward search's (its F_c candidates' training, 40 % more for a CoRe
-    trial at 100k). The ETA is the work left over the rate of about the last hour. A trial's search yet to run is
-    taken to be as long as those of its method's trials already training (0 for a method without one); while a trial
-    yet to train has no such peer, its search cannot be counted, and the ETA reads "≥".
+    trial at 100k). The ETA is the work left over the rate of about the last hour; the rate counts only work that
+    moved forward (a resumed trial redoes the steps after its checkpoint, and a cleared one its search). A search yet
+    to run is taken to be as long as those of the trials of its method and steps already training; while a trial
+    yet to train has no such peer, whether and how long it searches is not known, and the ETA reads "≥".
     """
 
     def __init__(self, out: Path, plan: list[Trial], write: Callable[[str], None]) -> None:
         self.out, self.plan, self.write = out, plan, write
-        self.samples: deque[tuple[float, int]] = deque([(time.time(), self._work(self._states())[0])])
+        self.seen = self._states()
+        self.advanced = 0  # env steps trained since the start, each counted once
+        self.samples: deque[tuple[float, int]] = deque([(time.time(), 0)])
 
     def _states(self) -> dict[str, tuple[str, int, int]]:
         """Each trial's state, its own steps and its search's env steps, read off its folder."""
@@ -134,27 +137,31 @@ class _Progress:
             for t in self.plan
         }
 
-    def _work(self, states: dict[str, tuple[str, int, int]]) -> tuple[int, int, bool]:
-        """Env steps done, env steps left, and whether every trial's search left is counted in the second."""
-        searched: dict[str, list[int]] = {}  # a trial training past step 0 has had its whole search, if any
+    def _advance(self, states: dict[str, tuple[str, int, int]]) -> None:
+        for name, (_, step, search) in states.items():
+            _, step_then, search_then = self.seen[name]
+            self.advanced += max(0, step - step_then) + max(0, search - search_then)
+        self.seen = states
+
+    def _left(self, states: dict[str, tuple[str, int, int]]) -> tuple[int, bool]:
+        """Env steps left, and whether every trial's search left is counted in them."""
+        searched: dict[tuple[str, int], list[int]] = {}  # a trial training past step 0 has had its whole search
         for trial in self.plan:
             _, step, search = states[trial.name]
             if step > 0:
-                searched.setdefault(trial.config.method, []).append(search)
-        done = left = 0
-        counted = True
+                searched.setdefault((trial.config.method, trial.config.steps), []).append(search)
+        left, counted = 0, True
         for trial in self.plan:
             state, step, search = states[trial.name]
-            done += step + search
             if state in ("done", "failed"):  # a failed trial is not run again unless asked
                 continue
             left += trial.config.steps - step
-            peers = searched.get(trial.config.method, []) if step == 0 else [search]
-            if not peers:
-                counted = False
-            else:
+            peers = searched.get((trial.config.method, trial.config.steps), []) if step == 0 else [search]
+            if peers:
                 left += max(0, round(sum(peers) / len(peers)) - search)
-        return done, left, counted
+            else:
+                counted = False
+        return left, counted
 
     def line(self, running: set[str]) -> str:
         states = self._states()
@@ -170,12 +177,13 @@ class _Progress:
                 )
                 shown.append(f"{trial.name} {step:,}/{trial.config.steps:,}{searching}")
         now = time.time()
-        done, left, counted = self._work(states)
+        self._advance(states)
+        left, counted = self._left(states)
         while len(self.samples) > 1 and now - self.samples[1][0] >= RATE_WINDOW_S:
             self.samples.popleft()
-        then, done_then = self.samples[0]
-        self.samples.append((now, done))
-        rate = (done - done_then) / (now - then) if now > then else 0.0
+        then, advanced_then = self.samples[0]
+        self.samples.append((now, self.advanced))
+        rate = (self.advanced - advanced_then) / (now - then) if now > then else 0.0
         eta = "-" if rate <= 0 or not left else ("" if counted else "≥ ") + _duration(left / rate)
         text = (
             f"[{time.strftime('%H:%M:%S')}] sweep {self.out}: {counts['done']}/{len(self.plan)} done, "
