@@ -173,3 +173,47 @@ def test_against_visible_the_stand_in_without_noise_prefers_only_what_the_frames
         out.splitlines()[-1]
         == "pairs whose shown frames look alike (B: no preference): 2, given a preference by A: 2 (100.0 %)"
     )
+
+
+def test_against_truth_splits_the_incorrect_labels_into_the_worse_segment_and_a_preference_on_a_tie(tmp_path, capsys):
+    def segment(progress: float | None, i: int) -> Segment:
+        values = None if progress is None else np.full(5, progress)
+        return Segment(i, i, np.zeros((5, 39), np.float32), np.zeros((5, 4), np.float32), values, np.zeros(5))
+
+    # (progress of the first, of the second, the stored label): counted by hand below
+    pairs = [
+        (0.1, 0.5, S), (0.5, 0.1, F), (0.2, 0.9, S),  # correct: 3
+        (0.1, 0.5, F),  # the worse segment: 1
+        (0.0, 0.0, F), (0.0, 0.0, S), (1.0, 1.0, S),  # a preference where progress ties: 3
+        (0.0, 0.0, N), (0.3, 0.6, N),  # no preference: 2 (one on a tie)
+        (None, 0.4, S),  # no progress recorded: left out
+    ]  # fmt: skip
+    folder = tmp_path / "run"
+    store = PreferenceStore(folder / "preferences.sqlite")
+    for i, (p0, p1, y) in enumerate(pairs):
+        store.add(SegmentPair(segment(p0, i), segment(p1, i), f"q{i}"), Preference(y, None, None, "sim"))
+    store.close()
+    result = agreement(folder, "truth")
+    assert result["pairs"] == 9 and result["left_out"]["unlabelled_by_b"] == 1
+    assert result["confusion"] == [[1, 1, 1], [0, 1, 1], [0, 2, 2]]  # rows: stored, columns: truth (F, tie, S)
+    from corerl.analysis.agreement import truth_shares
+
+    shares = truth_shares(result)
+    assert shares == pytest.approx(
+        {"correct": 300 / 9, "wrong_order": 100 / 9, "tie_decided": 300 / 9, "no_preference": 200 / 9, "tied": 400 / 9}
+    )
+    assert main(["agreement", str(folder), "--against", "truth"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("agreement: 9 pairs, sim vs ground truth (mean progress)")
+    assert out[-2] == (
+        "correct 33.3 %, incorrect 44.4 % (the worse segment 11.1 %, a preference where progress ties 33.3 %), "
+        "no preference 22.2 %; pairs whose progress ties: 44.4 %"
+    )
+    assert out[-1] == "left out: 1 unlabelled by b"
+    # the same shares as the run's own label statistics (summary.json's labels_against_truth), which count the
+    # preferences on a tie as incorrect
+    from corerl.analysis.labels import stored_label_stats
+
+    stats = stored_label_stats(PreferenceStore(folder / "preferences.sqlite"))
+    assert stats["correct_pct"] == pytest.approx(shares["correct"], abs=1e-3)
+    assert stats["incorrect_pct"] == pytest.approx(shares["wrong_order"] + shares["tie_decided"], abs=1e-3)

@@ -131,8 +131,22 @@ def test_the_report_gives_each_rows_labels_against_ground_truth(tmp_path, capsys
     _finished_run(tmp_path / "dense_s0", "metaworld/drawer-open", "env-dense", "Env Dense", 0, 1.0)  # no labels
     assert main(["report", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "| CoRe | drawer-open | 50.0 | 15.0 | 35.0 | 0.50 | 410 | 2 |" in out
+    assert "| CoRe | drawer-open | 50.0 | 15.0 | - | - | 35.0 | 0.50 | 410 | 2 |" in out
     assert "| Env Dense | drawer-open |" not in out.split("Labels against ground truth")[1]
+    # seed 0's labels against truth (corerl agreement --against truth --json): the incorrect 10 % is 4 + 6
+    # (rows: stored first / none / second; columns: truth first / tie / second; 50 pairs)
+    truth = {"pairs": 50, "confusion": [[15, 2, 1], [5, 5, 5], [1, 1, 15]], "against": "truth", "kappa": 0.5}
+    (tmp_path / "core_s0" / "labels-truth.json").write_text(json.dumps(truth))
+    assert main(["report", str(tmp_path)]) == 0
+    assert "| CoRe | drawer-open | 50.0 | 15.0 | 4.0 (1) | 6.0 (1) | 35.0 | 0.50 | 410 | 2 |" in capsys.readouterr().out
+    (tmp_path / "core_s1" / "labels-truth.json").write_text(
+        json.dumps({**truth, "confusion": [[5, 5, 5], [5, 5, 5], [5, 5, 10]]})
+    )
+    assert main(["report", str(tmp_path)]) == 0  # seed 1: 10 of 50 the worse segment, 10 a tie decided
+    assert "| CoRe | drawer-open | 50.0 | 15.0 | 12.0 | 13.0 | 35.0 | 0.50 | 410 | 2 |" in capsys.readouterr().out
+    (tmp_path / "core_s1" / "labels-truth.json").write_text('{"pairs": 3}')
+    assert main(["report", str(tmp_path)]) == 2
+    assert "labels-truth.json: not an agreement result (KeyError" in capsys.readouterr().err
 
 
 def test_the_last_three_evaluations_table_averages_each_runs_tail_and_compares_by_it(tmp_path, capsys):

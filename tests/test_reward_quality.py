@@ -236,10 +236,15 @@ def test_the_sweeps_measures_script_fills_each_archived_trial_once(runs, tmp_pat
     records = json.loads((tmp_path / "archive" / name / "reward_quality.json").read_text())["records"]
     assert {r["component"] for r in records} == {"formal", "residual", "total"} and records[0]["episodes"] == 2
     labels = json.loads((tmp_path / "archive" / name / "labels-visible.json").read_text())
-    assert (
-        labels["against"] == "visible"
-        and labels["pairs"] == json.loads((root / "core" / "summary.json").read_text())["labels"]
-    )
+    summary = json.loads((root / "core" / "summary.json").read_text())
+    assert labels["against"] == "visible" and labels["pairs"] == summary["labels"]
+    assert f"{name}: labels against ground truth" in done.stdout
+    from corerl.analysis.agreement import truth_shares
+
+    truth = truth_shares(json.loads((tmp_path / "archive" / name / "labels-truth.json").read_text()))
+    stats = summary["labels_against_truth"]  # the run's own label statistics: the same shares
+    assert truth["correct"] == pytest.approx(stats["correct_pct"], abs=1e-3)
+    assert truth["wrong_order"] + truth["tie_decided"] == pytest.approx(stats["incorrect_pct"], abs=1e-3)
     again = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and again.stdout == ""  # nothing left to measure
 

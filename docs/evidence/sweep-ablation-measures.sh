@@ -4,9 +4,11 @@
 #   reward_quality.json (+ .png)  Fig. 6 records of core/frm/rrm/rl-vlm-f (`corerl reward-quality` reads them back)
 #   labels-visible.json           its stored labels against the stand-in without noise (`corerl agreement --against
 #                                 visible --json`): how often a preference was stated where the shown frames look alike
+#   labels-truth.json             against ground truth (`--against truth --json`): Fig. 5's incorrect share split into
+#                                 the worse segment preferred and a preference where true progress ties
 # A rerun measures only what is missing:
 #   bash docs/evidence/sweep-ablation-measures.sh          # RUNS: the folder holding sweep-ablation (/work/runs)
-#   corerl report docs/evidence/sweep-ablation     # both as tables ("Reward quality", "Labels against what ...")
+#   corerl report docs/evidence/sweep-ablation     # as tables ("Reward quality", "Labels against ...")
 #   corerl reward-quality docs/evidence/sweep-ablation --out docs/evidence/sweep-ablation   # Fig. 6's plot, all trials
 # ARCHIVE: the archive (default: docs/evidence/sweep-ablation); EPISODES: held-out expert episodes (10).
 # It runs this repository's corerl (reward_quality.json names its commit) at one thread, beside the sweep.
@@ -25,13 +27,14 @@ for trial in "$runs"/*_core_s* "$runs"/*_frm_s* "$runs"/*_rrm_s* "$runs"/*_rl-vl
     OMP_NUM_THREADS=1 nice -n 5 "$corerl" reward-quality "$trial" --episodes "${EPISODES:-10}" --out "$target" \
       || { echo "  $name: reward quality failed" >&2; failed=1; }
   fi
-  if [[ -f $trial/preferences.sqlite && ! -f $target/labels-visible.json ]]; then
-    echo "[$(date +%T)] $name: labels against the visible frames"
-    if OMP_NUM_THREADS=1 nice -n 5 "$corerl" agreement "$trial" --against visible --json > "$target/.labels-visible.tmp"; then
-      mv "$target/.labels-visible.tmp" "$target/labels-visible.json"
+  for against in visible truth; do
+    [[ -f $trial/preferences.sqlite && ! -f $target/labels-$against.json ]] || continue
+    echo "[$(date +%T)] $name: labels against $([[ $against == visible ]] && echo "the visible frames" || echo "ground truth")"
+    if OMP_NUM_THREADS=1 nice -n 5 "$corerl" agreement "$trial" --against $against --json > "$target/.labels-$against.tmp"; then
+      mv "$target/.labels-$against.tmp" "$target/labels-$against.json"
     else
-      rm -f "$target/.labels-visible.tmp"; echo "  $name: agreement failed" >&2; failed=1
+      rm -f "$target/.labels-$against.tmp"; echo "  $name: agreement --against $against failed" >&2; failed=1
     fi
-  fi
+  done
 done
 exit $failed

@@ -431,8 +431,9 @@ def build_parser(
         default="simulated",
         metavar="SOURCE",
         help="simulated or scripted (that offline teacher labels the stored pairs), visible (the simulated VLM "
-        "without perception noise: what the shown frames show), or a folder holding preferences.sqlite (its labels "
-        "matched by query id) (default: simulated)",
+        "without perception noise: what the shown frames show), truth (the order of the segments' mean true "
+        "progress, for an analysis: Fig. 5's correct / incorrect split into the worse segment and a preference on a "
+        "tie), or a folder holding preferences.sqlite (its labels matched by query id) (default: simulated)",
     )
     agree.add_argument(
         "--source", default=None, help="only the stored labels of this source (needed when the store holds several)"

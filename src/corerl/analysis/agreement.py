@@ -2,7 +2,8 @@
 
 Source A is the labels stored in a folder's ``preferences.sqlite``; source B is an offline teacher (``simulated``,
 ``scripted``) labelling the same stored pairs, ``visible`` (the simulated VLM without its perception noise: what the
-shown frames show), or the labels of another folder's store matched by query id.
+shown frames show), ``truth`` (the ground-truth order by mean progress, for an analysis: the paper's Fig. 5), or the
+labels of another folder's store matched by query id.
 """
 
 from __future__ import annotations
@@ -69,6 +70,19 @@ def _read(folder: Path, what: str) -> list[tuple[SegmentPair, Preference]]:
         store.close()
 
 
+TRUTH_SOURCE = "ground truth (mean progress)"
+
+
+def _true_preference(pair: SegmentPair) -> Preference | None:
+    """The ground-truth label of a stored pair (:func:`~corerl.feedback.teachers.true_label`), None without the
+    progress recorded with both segments."""
+    from corerl.feedback.teachers import true_label
+
+    if pair.first.progress is None or pair.second.progress is None:
+        return None
+    return Preference(true_label(pair), None, None, TRUTH_SOURCE)
+
+
 def _sources(items: list[tuple[SegmentPair, Preference]]) -> list[str]:
     return sorted({pref.source for _, pref in items})
 
@@ -116,8 +130,9 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
         run_dir: A run or analysis folder holding ``preferences.sqlite``.
         against: ``simulated`` or ``scripted`` (that offline teacher, built from the run's teacher config or the
             defaults, with the run's seed + 17, labels the stored pairs), ``visible`` (the simulated VLM without
-            perception noise: a preference only where the shown frames differ visibly), or another folder holding
-            ``preferences.sqlite`` (its labels matched by query id).
+            perception noise: a preference only where the shown frames differ visibly), ``truth`` (the segment with
+            the higher mean true progress recorded with it, no preference on a tie; pairs recorded without progress
+            are left out), or another folder holding ``preferences.sqlite`` (its labels matched by query id).
         source: Only the stored labels of this source (needed when the store holds several).
         task: Task of the simulated teacher (default: the run's; required for a folder without ``config.json``).
 
@@ -142,7 +157,10 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
         )
     source_a = source or sources[0]
     left_out = {"unlabelled_by_b": 0, "only_in_a": 0, "only_in_b": 0}
-    if against in ("simulated", "scripted", "visible"):
+    if against == "truth":
+        source_b, labels = TRUTH_SOURCE, [_true_preference(pair) for pair, _ in items]
+        left_out["unlabelled_by_b"] = sum(label is None for label in labels)
+    elif against in ("simulated", "scripted", "visible"):
         source_b, labels = _teacher_labels(run_dir, against, task, [pair for pair, _ in items])
         left_out["unlabelled_by_b"] = sum(label is None for label in labels)
     elif (Path(against) / STORE).is_file():
@@ -154,7 +172,7 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
         source_b = "+".join(sorted({pref.source for pref in labels if pref is not None})) or "none"
     else:
         raise ConfigError(
-            f"--against must be simulated, scripted, visible or a folder holding {STORE}; {against!r} is none"
+            f"--against must be simulated, scripted, visible, truth or a folder holding {STORE}; {against!r} is none"
         )
     kept = [(pref.y, label.y) for (_, pref), label in zip(items, labels, strict=True) if label is not None]
     if not kept:
@@ -194,10 +212,34 @@ def format_agreement(result: dict[str, Any]) -> str:
             f"pairs whose shown frames look alike (B: no preference): {shares['alike_pairs']}, given a preference by "
             f"A: {shares['alike_preferred_pairs']}{share}"
         )
+    if result["against"] == "truth":
+        shares = truth_shares(result)
+        lines.append(
+            f"correct {shares['correct']:.1f} %, incorrect {shares['wrong_order'] + shares['tie_decided']:.1f} % "
+            f"(the worse segment {shares['wrong_order']:.1f} %, a preference where progress ties "
+            f"{shares['tie_decided']:.1f} %), no preference {shares['no_preference']:.1f} %; "
+            f"pairs whose progress ties: {shares['tied']:.1f} %"
+        )
     dropped = {k: v for k, v in result["left_out"].items() if v}
     if dropped:
         lines.append("left out: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in dropped.items()))
     return "\n".join(lines)
+
+
+def truth_shares(result: dict[str, Any]) -> dict[str, float]:
+    """From :func:`agreement`'s result against ``truth``, % of the pairs: ``correct`` (the truly better segment
+    preferred), ``wrong_order`` (the truly worse one), ``tie_decided`` (a preference where true progress ties),
+    ``no_preference``, and ``tied`` (the pairs whose true progress ties, whatever the label). ``wrong_order`` +
+    ``tie_decided`` is Fig. 5's incorrect share."""
+    t = result["confusion"]  # rows: stored labels, columns: ground truth; order first, no preference, second
+    n = result["pairs"]
+    return {
+        "correct": 100.0 * (t[0][0] + t[2][2]) / n,
+        "wrong_order": 100.0 * (t[0][2] + t[2][0]) / n,
+        "tie_decided": 100.0 * (t[0][1] + t[2][1]) / n,
+        "no_preference": 100.0 * sum(t[1]) / n,
+        "tied": 100.0 * sum(row[1] for row in t) / n,
+    }
 
 
 def visible_shares(result: dict[str, Any]) -> dict[str, Any]:

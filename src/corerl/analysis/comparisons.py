@@ -229,32 +229,44 @@ def profile_plot(groups, path: Path) -> Path | None:
 def label_truth_table(groups) -> list[str]:
     """Markdown lines: the shares of a row's stored labels that agree with ground truth, disagree, or say no
     preference (paper Fig. 5), and the importance scores' Spearman rho with progress, per task, as mean over the
-    runs whose ``summary.json`` has ``labels_against_truth`` (corerl 0.2 on); no lines when none has."""
-    cells: dict[tuple[str, str], list[dict]] = {}
+    runs whose ``summary.json`` has ``labels_against_truth`` (corerl 0.2 on); no lines when none has. The incorrect
+    share is split into the worse segment preferred and a preference where true progress ties, from the runs'
+    ``labels-truth.json`` (``corerl agreement --against truth``) where they have one."""
+    from corerl.analysis.measures import truth_split
+
+    cells: dict[tuple[str, str], tuple[list[dict], list[dict]]] = {}
     for g in groups:
         found = [r["summary"]["labels_against_truth"] for r in g.runs if r["summary"].get("labels_against_truth")]
         if found:
-            cells[(g.row, g.task)] = found
+            cells[(g.row, g.task)] = found, [s for s in map(truth_split, g.runs) if s is not None]
     if not cells:
         return []
     out = [
         "",
         "**Labels against ground truth** (paper Fig. 5: correct / incorrect / no preference %, against mean true "
-        "progress over each segment; the scores' Spearman ρ with progress); mean over runs (n)",
+        "progress over each segment; the scores' Spearman ρ with progress); mean over runs (n); the incorrect split "
+        "into the worse segment preferred and a preference where true progress ties, from `corerl agreement "
+        "--against truth` (its runs' count where fewer)",
         "",
-        "| method | task | correct % | incorrect % | no preference % | ρ | labels a run | n |",
-        "|---|---|---|---|---|---|---|---|",
+        "| method | task | correct % | incorrect % | the worse segment % | a preference on a tie % | no preference % "
+        "| ρ | labels a run | n |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (row, task), found in cells.items():
+    for (row, task), (found, split) in cells.items():
 
         def mean(key: str, found=found) -> float:
             values = [float(s[key]) for s in found if s.get(key) is not None and s[key] == s[key]]
             return float(np.mean(values)) if values else float("nan")
 
-        shares = " | ".join(f"{mean(k + '_pct'):.1f}" for k in ("correct", "incorrect", "no_preference"))
+        def part(key: str, split=split, found=found) -> str:
+            if not split:
+                return "-"
+            return f"{np.mean([s[key] for s in split]):.1f}" + ("" if len(split) == len(found) else f" ({len(split)})")
+
         rho = mean("score_spearman")
         out.append(
-            f"| {row} | {task.split('/')[-1]} | {shares} | {'-' if np.isnan(rho) else f'{rho:.2f}'} "
-            f"| {mean('pairs'):.0f} | {len(found)} |"
+            f"| {row} | {task.split('/')[-1]} | {mean('correct_pct'):.1f} | {mean('incorrect_pct'):.1f} "
+            f"| {part('wrong_order')} | {part('tie_decided')} | {mean('no_preference_pct'):.1f} "
+            f"| {'-' if np.isnan(rho) else f'{rho:.2f}'} | {mean('pairs'):.0f} | {len(found)} |"
         )
     return out

@@ -1,6 +1,7 @@
 """Report sections from what a run folder may hold beside its summary, measured while its checkpoint and label
-database existed: ``reward_quality.json`` (``corerl reward-quality``'s records, paper Fig. 6) and
-``labels-visible.json`` (``corerl agreement --against visible --json``). A group whose runs hold neither adds no line.
+database existed: ``reward_quality.json`` (``corerl reward-quality``'s records, paper Fig. 6),
+``labels-visible.json`` (``corerl agreement --against visible --json``) and ``labels-truth.json`` (``--against
+truth``). A group whose runs hold none adds no line.
 """
 
 from __future__ import annotations
@@ -10,12 +11,30 @@ from pathlib import Path
 
 import numpy as np
 
-from corerl.analysis.agreement import visible_shares
+from corerl.analysis.agreement import truth_shares, visible_shares
 from corerl.analysis.reward_quality import MEASURES, aggregate, load_measures, merge_measures, rho_texts
 from corerl.errors import ConfigError
 
 VISIBLE = "labels-visible.json"
 """The file ``corerl agreement RUN --against visible --json`` is written to, in a run's (archived) folder."""
+TRUTH = "labels-truth.json"
+"""The file ``corerl agreement RUN --against truth --json`` is written to, in a run's (archived) folder."""
+
+
+def _agreement_file(run: dict, name: str, shares):
+    """``shares`` of the agreement result in the run folder's file ``name``; None without one."""
+    path = Path(run["dir"]) / name
+    if not path.exists():
+        return None
+    try:
+        return shares(json.loads(path.read_text()))
+    except (ValueError, KeyError, TypeError, ZeroDivisionError) as error:
+        raise ConfigError(f"{path}: not an agreement result ({type(error).__name__}: {error})") from None
+
+
+def truth_split(run: dict) -> dict[str, float] | None:
+    """:func:`~corerl.analysis.agreement.truth_shares` of the run's ``labels-truth.json``; None without one."""
+    return _agreement_file(run, TRUTH, truth_shares)
 
 
 def _run_records(run: dict) -> list[dict]:
@@ -69,14 +88,7 @@ def labels_visible_table(groups) -> list[str]:
     the shown frames show), mean over the runs with ``labels-visible.json`` (n)."""
     lines = []
     for g in groups:
-        found = []
-        for run in g.runs:
-            path = Path(run["dir"]) / VISIBLE
-            if path.exists():
-                try:
-                    found.append(visible_shares(json.loads(path.read_text())))
-                except (ValueError, KeyError, TypeError) as error:
-                    raise ConfigError(f"{path}: not an agreement result ({type(error).__name__}: {error})") from None
+        found = [s for s in (_agreement_file(run, VISIBLE, visible_shares) for run in g.runs) if s is not None]
         if not found:
             continue
 
