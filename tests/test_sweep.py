@@ -709,13 +709,12 @@ def test_the_status_line_shows_a_trial_in_its_reward_search_by_its_candidates_st
     assert line.endswith(f"{plan[1].name} 500/1,000")  # training under way: no search shown
 
 
-def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_last_hour(tmp_path, monkeypatch):
+def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_last_hour(tmp_path):
     import corerl.sweep.runner as runner
 
     plan = trials(Grid(("metaworld/drawer-open",), ("core", "env-dense"), (0, 1), "smoke", {"steps": (1000,)}))
     folders = {(t.config.method, t.config.seed): tmp_path / t.name for t in plan}
     clock = [0.0]
-    monkeypatch.setattr(runner.time, "time", lambda: clock[0])
 
     def at(folder, step, search=()):
         folder.mkdir(exist_ok=True)
@@ -728,7 +727,7 @@ def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_
         return progress.line(set()).split("\n")[0].rsplit("ETA ", 1)[1]
 
     at(folders["env-dense", 0], 500)
-    progress = runner._Progress(tmp_path, plan, print)
+    progress = runner._Progress(tmp_path, plan, print, clock=lambda: clock[0])
     clock[0] = 100.0
     at(folders["env-dense", 0], 700)  # 200 steps in 100 s
     at(folders["core", 0], 0, search=(300,))  # and 300 of the core trial's search: 5 env steps a second
@@ -753,14 +752,13 @@ def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_
     assert eta() == f"{3150 / (550 / (runner.RATE_WINDOW_S + 200)) / 3600:.1f} h"
 
 
-def test_the_eta_takes_a_search_to_come_from_trials_of_the_same_steps(tmp_path, monkeypatch):
+def test_the_eta_takes_a_search_to_come_from_trials_of_the_same_steps(tmp_path):
     import corerl.sweep.runner as runner
 
     plan = trials(Grid(("metaworld/drawer-open",), ("core",), (0,), "smoke", {"steps": (1000, 4000)}))
     short, long = (tmp_path / t.name for t in sorted(plan, key=lambda t: t.config.steps))
     clock = [0.0]
-    monkeypatch.setattr(runner.time, "time", lambda: clock[0])
-    progress = runner._Progress(tmp_path, plan, print)
+    progress = runner._Progress(tmp_path, plan, print, clock=lambda: clock[0])
     for folder, step in ((short, 100), (long, 0)):
         folder.mkdir()
         (folder / "metrics.csv").write_text("step,episode\n" + (f"{step},1\n" if step else ""))

@@ -124,11 +124,13 @@ class _Progress:
     yet to train has no such peer, whether and how long it searches is not known, and the ETA reads "≥".
     """
 
-    def __init__(self, out: Path, plan: list[Trial], write: Callable[[str], None]) -> None:
-        self.out, self.plan, self.write = out, plan, write
+    def __init__(
+        self, out: Path, plan: list[Trial], write: Callable[[str], None], clock: Callable[[], float] = time.time
+    ) -> None:
+        self.out, self.plan, self.write, self.clock = out, plan, write, clock
         self.seen = self._states()
         self.advanced = 0  # env steps trained since the start, each counted once
-        self.samples: deque[tuple[float, int]] = deque([(time.time(), 0)])
+        self.samples: deque[tuple[float, int]] = deque([(clock(), 0)])
 
     def _states(self) -> dict[str, tuple[str, int, int]]:
         """Each trial's state, its own steps and its search's env steps, read off its folder."""
@@ -176,7 +178,7 @@ class _Progress:
                     f" (reward search: its candidates trained {search:,} env steps)" if search and not step else ""
                 )
                 shown.append(f"{trial.name} {step:,}/{trial.config.steps:,}{searching}")
-        now = time.time()
+        now = self.clock()
         self._advance(states)
         left, counted = self._left(states)
         while len(self.samples) > 1 and now - self.samples[1][0] >= RATE_WINDOW_S:
