@@ -696,7 +696,7 @@ def test_the_status_line_shows_a_trial_in_its_reward_search_by_its_candidates_st
 
     plan = trials(Grid(("metaworld/drawer-open",), ("core", "env-dense"), (0,), "smoke", {"steps": (1000,)}))
     core, dense = (tmp_path / t.name for t in plan)
-    progress = _Progress(tmp_path, plan, print)
+    progress = _Progress(tmp_path, plan)
     for i, step in ((1, 200), (2, 150)):  # two F_c candidates under way, the trial's own training not begun
         (core / "formal" / "fc" / f"{i}_abc").mkdir(parents=True)
         (core / "formal" / "fc" / f"{i}_abc" / "metrics.csv").write_text(f"step,episode\n100,1\n{step},2\n")
@@ -727,7 +727,7 @@ def test_the_eta_counts_reward_searches_by_the_trials_past_theirs_and_reads_the_
         return progress.line(set()).split("\n")[0].rsplit("ETA ", 1)[1]
 
     at(folders["env-dense", 0], 500)
-    progress = runner._Progress(tmp_path, plan, print, clock=lambda: clock[0])
+    progress = runner._Progress(tmp_path, plan, clock=lambda: clock[0])
     clock[0] = 100.0
     at(folders["env-dense", 0], 700)  # 200 steps in 100 s
     at(folders["core", 0], 0, search=(300,))  # and 300 of the core trial's search: 5 env steps a second
@@ -758,7 +758,7 @@ def test_the_eta_takes_a_search_to_come_from_trials_of_the_same_steps(tmp_path):
     plan = trials(Grid(("metaworld/drawer-open",), ("core",), (0,), "smoke", {"steps": (1000, 4000)}))
     short, long = (tmp_path / t.name for t in sorted(plan, key=lambda t: t.config.steps))
     clock = [0.0]
-    progress = runner._Progress(tmp_path, plan, print, clock=lambda: clock[0])
+    progress = runner._Progress(tmp_path, plan, clock=lambda: clock[0])
     for folder, step in ((short, 100), (long, 0)):
         folder.mkdir()
         (folder / "metrics.csv").write_text("step,episode\n" + (f"{step},1\n" if step else ""))

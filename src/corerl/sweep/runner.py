@@ -124,18 +124,19 @@ class _Progress:
     yet to train has no such peer, whether and how long it searches is not known, and the ETA reads "≥".
     """
 
-    def __init__(
-        self, out: Path, plan: list[Trial], write: Callable[[str], None], clock: Callable[[], float] = time.time
-    ) -> None:
-        self.out, self.plan, self.write, self.clock = out, plan, write, clock
+    def __init__(self, out: Path, plan: list[Trial], clock: Callable[[], float] = time.time) -> None:
+        self.out, self.plan, self.clock = out, plan, clock
+        self.seen: dict[str, tuple[str, int, int]] = {}
         self.seen = self._states()
         self.advanced = 0  # env steps trained since the start, each counted once
         self.samples: deque[tuple[float, int]] = deque([(clock(), 0)])
 
     def _states(self) -> dict[str, tuple[str, int, int]]:
-        """Each trial's state, its own steps and its search's env steps, read off its folder."""
+        """Each trial's state, its own steps and its search's env steps, read off its folder (a done trial's once)."""
         return {
-            t.name: (*trial_state(self.out / t.name, t.config.steps), _search_steps(self.out / t.name))
+            t.name: self.seen[t.name]
+            if self.seen.get(t.name, ("",))[0] == "done"
+            else (*trial_state(self.out / t.name, t.config.steps), _search_steps(self.out / t.name))
             for t in self.plan
         }
 
@@ -230,7 +231,7 @@ def run_sweep(
             state = "started"
         if state in ("started", "queued"):
             todo.append(trial)
-    progress = _Progress(out, plan, write)
+    progress = _Progress(out, plan)
     if not todo:
         write(progress.line(set()) + "\n  nothing to run" + ("" if retry_failed else _failed_hint(out, plan)))
         return _counts(out, plan, ran=0)
