@@ -157,11 +157,11 @@ def agreement(run_dir: Path | str, against: str, source: str | None = None, task
         )
     source_a = source or sources[0]
     left_out = {"unlabelled_by_b": 0, "only_in_a": 0, "only_in_b": 0}
-    if against == "truth":
-        source_b, labels = TRUTH_SOURCE, [_true_preference(pair) for pair, _ in items]
-        left_out["unlabelled_by_b"] = sum(label is None for label in labels)
-    elif against in ("simulated", "scripted", "visible"):
-        source_b, labels = _teacher_labels(run_dir, against, task, [pair for pair, _ in items])
+    if against in ("truth", "simulated", "scripted", "visible"):
+        if against == "truth":
+            source_b, labels = TRUTH_SOURCE, [_true_preference(pair) for pair, _ in items]
+        else:
+            source_b, labels = _teacher_labels(run_dir, against, task, [pair for pair, _ in items])
         left_out["unlabelled_by_b"] = sum(label is None for label in labels)
     elif (Path(against) / STORE).is_file():
         other = {pair.query_id: pref for pair, pref in _read(Path(against), "--against")}
